@@ -1,1 +1,41 @@
-fn main() {}
+//! `nearmiss`: a thin command-line layer over the nearmiss libraries. It parses flags, calls
+//! the libraries and prints; the logic lives in the crates.
+
+mod commands;
+mod error;
+mod output;
+
+use clap::{Parser, Subcommand};
+use std::process::ExitCode;
+
+/// Learn to drive safely and efficiently in near-accident scenarios (H-ReIL).
+#[derive(Parser)]
+#[command(name = "nearmiss", version, about, long_about = None, propagate_version = true)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Simulate one 4 m × 2 m car under a control sequence and print its states as CSV.
+    Replay(commands::replay::Args),
+    /// Draw a world to PNG or SVG.
+    Render(commands::render::Args),
+    /// Measure throughput.
+    #[command(subcommand)]
+    Bench(commands::bench::Bench),
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::Replay(args) => commands::replay::run(args),
+        Command::Render(args) => commands::render::run(args),
+        Command::Bench(b) => commands::bench::run(b),
+    };
+    match result {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => error::report(&e),
+    }
+}

@@ -1,0 +1,111 @@
+//! `nearmiss bench …`: throughput measurements printed as a table or one JSON object.
+
+use anyhow::Result;
+use nearmiss_sim::bench::BenchWorld;
+use nearmiss_sim::geometry::{parry_bridge, Shape};
+use rayon::prelude::*;
+use serde_json::json;
+use std::hint::black_box;
+use std::time::Instant;
+
+/// What to measure.
+#[derive(clap::Subcommand)]
+pub enum Bench {
+    /// The simulator alone: two cars on Halting Car's road, each step = tick both cars and check
+    /// the ego against the other car and both buildings.
+    Sim(SimArgs),
+}
+
+/// Flags of `nearmiss bench sim`.
+#[derive(clap::Args)]
+pub struct SimArgs {
+    /// Steps per measurement.
+    #[arg(long, default_value_t = 20_000_000)]
+    steps: u64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs the benchmark.
+pub fn run(bench: Bench) -> Result<()> {
+    match bench {
+        Bench::Sim(args) => sim(args),
+    }
+}
+
+/// Steps per second of `step` over `steps` steps on one thread.
+fn rate(steps: u64, mut step: impl FnMut() -> bool) -> f64 {
+    let start = Instant::now();
+    let mut hits = 0u64;
+    for _ in 0..steps {
+        hits += step() as u64;
+    }
+    black_box(hits);
+    steps as f64 / start.elapsed().as_secs_f64()
+}
+
+fn sim(args: SimArgs) -> Result<()> {
+    let steps = args.steps.max(1000);
+    // Warm up caches and the CPU's frequency once.
+    let mut warm = BenchWorld::halting_car(0.0);
+    rate(steps / 10, || warm.step());
+
+    let mut world = BenchWorld::halting_car(0.0);
+    let one = rate(steps, || world.step());
+
+    let mut weaving = BenchWorld::halting_car_weaving(0.0);
+    let one_weaving = rate(steps, || weaving.step());
+
+    // The same step with parry's general collision test instead of our box–box test: the
+    // reason the specialised test exists.
+    let mut parry_world = BenchWorld::halting_car(0.0);
+    let one_parry = rate(steps / 4, || {
+        parry_world.world.tick();
+        let w = &parry_world.world;
+        let ego = w.get(parry_world.ego).shape();
+        [parry_world.lead, parry_world.buildings[0], parry_world.buildings[1]]
+            .iter()
+            .fold(false, |hit, &id| match (ego, w.get(id).shape()) {
+                (Shape::Box(a), Shape::Box(b)) => hit | parry_bridge::boxes_intersect(&a, &b),
+                _ => hit,
+            })
+    });
+
+    // Many independent worlds over all cores: one world per chunk of steps.
+    let threads = rayon::current_num_threads();
+    let worlds = (threads * 8) as u64;
+    let per_world = steps / worlds;
+    let start = Instant::now();
+    let hits: u64 = (0..worlds)
+        .into_par_iter()
+        .map(|i| {
+            let mut w = BenchWorld::halting_car(i as f64 * 0.01);
+            (0..per_world).map(|_| w.step() as u64).sum::<u64>()
+        })
+        .sum();
+    black_box(hits);
+    let all = (per_world * worlds) as f64 / start.elapsed().as_secs_f64();
+
+    if args.json {
+        let out = json!({
+            "benchmark": "sim",
+            "world": "halting-car road: 2 cars, 2 buildings; step = tick + 3 collision checks",
+            "steps": steps,
+            "threads": threads,
+            "steps_per_sec_1thread": one.round(),
+            "steps_per_sec_all_threads": all.round(),
+            "steps_per_sec_1thread_steering": one_weaving.round(),
+            "steps_per_sec_1thread_parry_collisions": one_parry.round(),
+            "speedup_specialised_vs_parry": one / one_parry,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!("nearmiss bench sim — {steps} steps per measurement, {threads} threads");
+        println!("  one world, one thread        {:>14.0} steps/s", one);
+        println!("  one world, steering every tick{:>13.0} steps/s", one_weaving);
+        println!("  one world, parry collisions  {:>14.0} steps/s", one_parry);
+        println!("  {worlds} worlds, all threads     {:>14.0} steps/s", all);
+    }
+    Ok(())
+}
