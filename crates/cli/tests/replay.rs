@@ -41,7 +41,13 @@ fn agrees_with_carlo_to_1e_9_over_200_steps() {
     let mut cases = 0;
     for entry in std::fs::read_dir(fixtures()).unwrap() {
         let path = entry.unwrap().path();
-        let Some(name) = path.file_name().unwrap().to_str().unwrap().strip_suffix(".args") else {
+        let Some(name) = path
+            .file_name()
+            .unwrap()
+            .to_str()
+            .unwrap()
+            .strip_suffix(".args")
+        else {
             continue;
         };
         let args = std::fs::read_to_string(&path).unwrap();
@@ -51,9 +57,14 @@ fn agrees_with_carlo_to_1e_9_over_200_steps() {
         argv.push(&controls);
         argv.extend(args.lines());
         let out = nearmiss(&argv, None);
-        assert!(out.status.success(), "{name}: {}", String::from_utf8_lossy(&out.stderr));
+        assert!(
+            out.status.success(),
+            "{name}: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
         let ours = table(&String::from_utf8(out.stdout).unwrap());
-        let expected = std::fs::read_to_string(fixtures().join(format!("{name}.expected.csv"))).unwrap();
+        let expected =
+            std::fs::read_to_string(fixtures().join(format!("{name}.expected.csv"))).unwrap();
         let reference = table(&expected);
         assert_eq!(ours.len(), 201, "{name}: initial row + 200 ticks");
         assert_eq!(ours.len(), reference.len());
@@ -63,7 +74,12 @@ fn agrees_with_carlo_to_1e_9_over_200_steps() {
                 if c == 3 {
                     d = d.min(std::f64::consts::TAU - d);
                 }
-                assert!(d <= 1e-9, "{name}: row {k} column {c}: {} vs {}", a[c], b[c]);
+                assert!(
+                    d <= 1e-9,
+                    "{name}: row {k} column {c}: {} vs {}",
+                    a[c],
+                    b[c]
+                );
             }
         }
         cases += 1;
@@ -80,26 +96,60 @@ fn contract_shape_and_round_trip() {
     assert!(out.status.success());
     let text = String::from_utf8(out.stdout).unwrap();
     let rows: Vec<&str> = text.lines().collect();
-    assert_eq!(rows, ["t,x,y,heading,speed", "0,0,0,0,5", "0.1,0.5,0,0,5", "0.2,1,0,0,5"]);
+    assert_eq!(
+        rows,
+        [
+            "t,x,y,heading,speed",
+            "0,0,0,0,5",
+            "0.1,0.5,0,0,5",
+            "0.2,1,0,0,5"
+        ]
+    );
 }
 
 #[test]
 fn bad_inputs_exit_2_and_name_the_line() {
     let cases = [
         ("steer\n0.1\n", "<stdin>", "1: missing column accel"),
-        ("steer,accel\n0.1,2\n0.2,fast\n", "", ":3: column accel: expected a number"),
-        ("steer,accel\n0.1,NaN\n", "", ":2: column accel: expected a finite number"),
+        (
+            "steer,accel\n0.1,2\n0.2,fast\n",
+            "",
+            ":3: column accel: expected a number",
+        ),
+        (
+            "steer,accel\n0.1,NaN\n",
+            "",
+            ":2: column accel: expected a finite number",
+        ),
     ];
     for (csv, _, needle) in cases {
-        let out = nearmiss(&["replay", "--init", "0,0,0,0", "--controls", "-"], Some(csv));
+        let out = nearmiss(
+            &["replay", "--init", "0,0,0,0", "--controls", "-"],
+            Some(csv),
+        );
         assert_eq!(out.status.code(), Some(2), "{csv:?}");
         let err = String::from_utf8_lossy(&out.stderr);
         assert!(err.contains(needle), "{err}");
-        assert!(!err.contains("panicked") && !err.contains("RUST_BACKTRACE"), "{err}");
+        assert!(
+            !err.contains("panicked") && !err.contains("RUST_BACKTRACE"),
+            "{err}"
+        );
     }
-    let out = nearmiss(&["replay", "--init", "0,0,0", "--controls", "-"], Some("steer,accel\n"));
+    let out = nearmiss(
+        &["replay", "--init", "0,0,0", "--controls", "-"],
+        Some("steer,accel\n"),
+    );
     assert_eq!(out.status.code(), Some(2));
-    let out = nearmiss(&["replay", "--init", "0,0,0,0", "--controls", "/nonexistent.csv"], None);
+    let out = nearmiss(
+        &[
+            "replay",
+            "--init",
+            "0,0,0,0",
+            "--controls",
+            "/nonexistent.csv",
+        ],
+        None,
+    );
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("cannot open /nonexistent.csv"));
 }

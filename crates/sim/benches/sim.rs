@@ -2,14 +2,18 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use nearmiss_sim::bench::BenchWorld;
-use nearmiss_sim::geometry::{intersects, parry_bridge, segment_intersects, OrientedBox, Point, Segment, Shape};
+use nearmiss_sim::geometry::{
+    intersects, parry_bridge, segment_intersects, OrientedBox, Point, Segment, Shape,
+};
 use std::hint::black_box;
 
 fn step(c: &mut Criterion) {
     let mut w = BenchWorld::halting_car(0.0);
     c.bench_function("step/halting-car", |b| b.iter(|| black_box(w.step())));
     let mut w = BenchWorld::halting_car_weaving(0.0);
-    c.bench_function("step/halting-car-steering", |b| b.iter(|| black_box(w.step())));
+    c.bench_function("step/halting-car-steering", |b| {
+        b.iter(|| black_box(w.step()))
+    });
 }
 
 fn collisions(c: &mut Criterion) {

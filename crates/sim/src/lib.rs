@@ -19,6 +19,7 @@
 
 pub mod bench;
 pub mod color;
+pub mod demo;
 pub mod dynamics;
 pub mod entity;
 pub mod geometry;

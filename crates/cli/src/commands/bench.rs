@@ -64,12 +64,16 @@ fn sim(args: SimArgs) -> Result<()> {
         parry_world.world.tick();
         let w = &parry_world.world;
         let ego = w.get(parry_world.ego).shape();
-        [parry_world.lead, parry_world.buildings[0], parry_world.buildings[1]]
-            .iter()
-            .fold(false, |hit, &id| match (ego, w.get(id).shape()) {
-                (Shape::Box(a), Shape::Box(b)) => hit | parry_bridge::boxes_intersect(&a, &b),
-                _ => hit,
-            })
+        [
+            parry_world.lead,
+            parry_world.buildings[0],
+            parry_world.buildings[1],
+        ]
+        .iter()
+        .fold(false, |hit, &id| match (ego, w.get(id).shape()) {
+            (Shape::Box(a), Shape::Box(b)) => hit | parry_bridge::boxes_intersect(&a, &b),
+            _ => hit,
+        })
     });
 
     // Many independent worlds over all cores: one world per chunk of steps.
@@ -103,7 +107,10 @@ fn sim(args: SimArgs) -> Result<()> {
     } else {
         println!("nearmiss bench sim — {steps} steps per measurement, {threads} threads");
         println!("  one world, one thread        {:>14.0} steps/s", one);
-        println!("  one world, steering every tick{:>13.0} steps/s", one_weaving);
+        println!(
+            "  one world, steering every tick{:>13.0} steps/s",
+            one_weaving
+        );
         println!("  one world, parry collisions  {:>14.0} steps/s", one_parry);
         println!("  {worlds} worlds, all threads     {:>14.0} steps/s", all);
     }

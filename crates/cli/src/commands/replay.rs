@@ -13,7 +13,9 @@ use std::path::{Path, PathBuf};
 
 /// Flags of `nearmiss replay`.
 #[derive(clap::Args)]
-#[command(after_help = "Example:\n  printf 'steer,accel\\n0.1,1\\n0.1,1\\n' > c.csv\n  nearmiss replay --init 0,0,1.5708,5 --controls c.csv")]
+#[command(
+    after_help = "Example:\n  printf 'steer,accel\\n0.1,1\\n0.1,1\\n' > c.csv\n  nearmiss replay --init 0,0,1.5708,5 --controls c.csv"
+)]
 pub struct Args {
     /// Initial state: x (m), y (m), heading (rad, counter-clockwise from +x), speed (m/s).
     #[arg(long, value_name = "X,Y,HEADING,SPEED", allow_hyphen_values = true)]
@@ -74,7 +76,15 @@ pub fn run(args: Args) -> Result<()> {
     let row = |out: &mut BufWriter<_>, k: usize, w: &World| -> std::io::Result<()> {
         let e = w.get(car);
         let c = e.center();
-        writeln!(out, "{},{},{},{},{}", k as f64 * args.dt, c.x, c.y, e.heading(), e.speed())
+        writeln!(
+            out,
+            "{},{},{},{},{}",
+            k as f64 * args.dt,
+            c.x,
+            c.y,
+            e.heading(),
+            e.speed()
+        )
     };
     row(&mut out, 0, &world)?;
     for (k, control) in controls.into_iter().enumerate() {
@@ -99,14 +109,21 @@ fn parse_init(s: &str) -> Result<[f64; 4]> {
         }
     }
     if v[3] < 0.0 {
-        user_bail!("--init: SPEED must be ≥ 0 (CARLO's speed is the norm of the velocity), got {}", v[3]);
+        user_bail!(
+            "--init: SPEED must be ≥ 0 (CARLO's speed is the norm of the velocity), got {}",
+            v[3]
+        );
     }
     Ok(v)
 }
 
 /// Reads the control CSV; every error names the file and the line.
 fn read_controls(path: &Path) -> Result<Vec<Control>> {
-    let name = if path == Path::new("-") { "<stdin>".to_string() } else { path.display().to_string() };
+    let name = if path == Path::new("-") {
+        "<stdin>".to_string()
+    } else {
+        path.display().to_string()
+    };
     let reader: Box<dyn BufRead> = if path == Path::new("-") {
         Box::new(std::io::stdin().lock())
     } else {
@@ -137,7 +154,10 @@ fn parse_controls(reader: impl BufRead, name: &str) -> Result<Vec<Control>> {
         .collect();
     let find = |want: &str| columns.iter().position(|c| c == want);
     let (Some(i_steer), Some(i_accel)) = (find("steer"), find("accel")) else {
-        let missing: Vec<&str> = ["steer", "accel"].into_iter().filter(|c| find(c).is_none()).collect();
+        let missing: Vec<&str> = ["steer", "accel"]
+            .into_iter()
+            .filter(|c| find(c).is_none())
+            .collect();
         user_bail!(
             "{name}:1: missing column {}; expected the header `steer,accel`, found `{}`",
             missing.join(" and "),
@@ -162,11 +182,19 @@ fn parse_controls(reader: impl BufRead, name: &str) -> Result<Vec<Control>> {
         let cell = |idx: usize, col: &str| -> Result<f64> {
             match cells[idx].parse::<f64>() {
                 Ok(v) if v.is_finite() => Ok(v),
-                Ok(v) => user_bail!("{name}:{line_no}: column {col}: expected a finite number, found {v}"),
-                Err(_) => user_bail!("{name}:{line_no}: column {col}: expected a number, found {:?}", cells[idx]),
+                Ok(v) => user_bail!(
+                    "{name}:{line_no}: column {col}: expected a finite number, found {v}"
+                ),
+                Err(_) => user_bail!(
+                    "{name}:{line_no}: column {col}: expected a number, found {:?}",
+                    cells[idx]
+                ),
             }
         };
-        controls.push(Control::new(cell(i_steer, "steer")?, cell(i_accel, "accel")?));
+        controls.push(Control::new(
+            cell(i_steer, "steer")?,
+            cell(i_accel, "accel")?,
+        ));
     }
     Ok(controls)
 }
@@ -187,8 +215,11 @@ mod tests {
         assert_eq!(swapped, vec![Control::new(0.1, 2.0)]);
         let msg = |s: &str| parse(s).unwrap_err().to_string();
         assert!(msg("steer\n0.1\n").contains("c.csv:1: missing column accel"));
-        assert!(msg("steer,accel\n0.1,2\n0.1,abc\n").contains("c.csv:3: column accel: expected a number"));
-        assert!(msg("steer,accel\nNaN,2\n").contains("c.csv:2: column steer: expected a finite number"));
+        assert!(msg("steer,accel\n0.1,2\n0.1,abc\n")
+            .contains("c.csv:3: column accel: expected a number"));
+        assert!(
+            msg("steer,accel\nNaN,2\n").contains("c.csv:2: column steer: expected a finite number")
+        );
         assert!(msg("steer,accel\n1,2,3\n").contains("c.csv:2: expected 2 cells"));
         assert!(msg("").contains("empty file"));
     }

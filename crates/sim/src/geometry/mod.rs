@@ -60,10 +60,11 @@ impl Point {
         self.dot(self)
     }
 
-    /// Euclidean norm.
+    /// Euclidean norm. A plain square root rather than `hypot`, which guards against
+    /// overflow we cannot meet at road scales and was 40 % of a simulator step in a profile.
     #[inline]
     pub fn norm(self) -> f64 {
-        self.x.hypot(self.y)
+        self.norm_squared().sqrt()
     }
 
     /// Euclidean distance to `o`.
@@ -181,13 +182,17 @@ impl OrientedBox {
         let l = self.to_local(p);
         let dx = (l.x.abs() - self.half_extents.x).max(0.0);
         let dy = (l.y.abs() - self.half_extents.y).max(0.0);
-        dx.hypot(dy)
+        Point::new(dx, dy).norm()
     }
 
     /// Distance from `p` to the farthest point of the box.
     pub fn max_distance_to_point(&self, p: Point) -> f64 {
         let l = self.to_local(p);
-        (l.x.abs() + self.half_extents.x).hypot(l.y.abs() + self.half_extents.y)
+        Point::new(
+            l.x.abs() + self.half_extents.x,
+            l.y.abs() + self.half_extents.y,
+        )
+        .norm()
     }
 }
 

@@ -64,7 +64,9 @@ pub enum RenderError {
     #[error("pixels per metre must be a positive finite number, got {0}")]
     InvalidScale(f64),
     /// The world has no area or a non-finite side.
-    #[error("cannot render a world of {width} m × {height} m: both sides must be positive and finite")]
+    #[error(
+        "cannot render a world of {width} m × {height} m: both sides must be positive and finite"
+    )]
     InvalidWorldSize {
         /// World width, metres.
         width: f64,

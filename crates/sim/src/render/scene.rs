@@ -2,7 +2,7 @@
 
 use super::{RenderError, RenderOptions, MAX_IMAGE_SIDE};
 use crate::color::Color;
-use crate::entity::{Entity, EntityKind};
+use crate::entity::EntityKind;
 use crate::geometry::{OrientedBox, Point, Shape};
 use crate::world::World;
 
@@ -210,6 +210,7 @@ pub(crate) fn windshield_color(c: Color) -> Color {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::entity::Entity;
     use std::f64::consts::FRAC_PI_2;
 
     #[test]
@@ -311,9 +312,16 @@ mod tests {
     fn non_finite_entities_are_skipped() {
         let mut w = World::new(0.1, 50.0, 50.0);
         w.add(Entity::car(Point::new(f64::NAN, 10.0), 0.0));
-        w.add(Entity::circle_building(Point::new(10.0, 10.0), f64::INFINITY));
+        w.add(Entity::circle_building(
+            Point::new(10.0, 10.0),
+            f64::INFINITY,
+        ));
         w.add(Entity::car(Point::new(10.0, 10.0), 0.0));
         let v = View::checked(&w, &RenderOptions::default()).unwrap();
-        assert_eq!(display_list(&w, &v).len(), 2, "only the finite car and its marker");
+        assert_eq!(
+            display_list(&w, &v).len(),
+            2,
+            "only the finite car and its marker"
+        );
     }
 }
