@@ -22,6 +22,8 @@ enum Command {
     Replay(commands::replay::Args),
     /// Draw a world to PNG or SVG.
     Render(commands::render::Args),
+    /// Run episodes of a scenario under a policy and summarise them.
+    Run(commands::run::Args),
     /// Measure throughput.
     #[command(subcommand)]
     Bench(commands::bench::Bench),
@@ -32,6 +34,7 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Replay(args) => commands::replay::run(args),
         Command::Render(args) => commands::render::run(args),
+        Command::Run(args) => commands::run::run(args),
         Command::Bench(b) => commands::bench::run(b),
     };
     match result {

@@ -3,3 +3,4 @@
 pub mod bench;
 pub mod render;
 pub mod replay;
+pub mod run;

@@ -1,0 +1,421 @@
+//! The low-level environment P_l: one scenario episode at a time.
+//!
+//! `reset(seed)` samples the setting and the initial positions; `step(action)` applies the
+//! ego's (steering, acceleration), lets every other vehicle act, ticks the world and reports
+//! the observation, reward, termination (collision, destination, leaving the map),
+//! truncation (horizon) and info.
+
+use crate::ado::AdoController;
+use crate::observation::{Observation, VehicleObs};
+use crate::rng::{noise, uniform, Rng};
+use crate::scenario::Scenario;
+use crate::spec::{EasyRole, StaticSpec, VehicleKind};
+use nearmiss_sim::geometry::Point;
+use nearmiss_sim::{Color, Control, Entity, EntityId, World};
+use std::sync::Arc;
+
+/// Difficult (the ado car is careless or aggressive) or easy (no possible collision).
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Setting {
+    /// The ado car is likely to collide with the ego.
+    Difficult,
+    /// The ado car is absent or harmless.
+    Easy,
+}
+
+impl Setting {
+    /// `difficult` or `easy`.
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Setting::Difficult => "difficult",
+            Setting::Easy => "easy",
+        }
+    }
+}
+
+/// How settings are chosen at reset.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum SettingChoice {
+    /// Sampled: difficult with the scenario's probability (½ by default).
+    #[default]
+    Mixed,
+    /// Always difficult.
+    Difficult,
+    /// Always easy.
+    Easy,
+}
+
+/// The ego's true state.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct EgoState {
+    /// x, metres.
+    pub x: f64,
+    /// y, metres.
+    pub y: f64,
+    /// Heading, radians.
+    pub heading: f64,
+    /// Speed, m/s.
+    pub speed: f64,
+}
+
+/// What happened in a step, beyond the observation.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepInfo {
+    /// The ego collided with something.
+    pub collision: bool,
+    /// The ego reached its destination.
+    pub destination: bool,
+    /// The ego left the map.
+    pub off_map: bool,
+    /// Simulated time after the step, seconds.
+    pub t: f64,
+    /// This episode's setting.
+    pub setting: Setting,
+    /// The ego's true state after the step.
+    pub ego: EgoState,
+    /// Whether the watched (ado) car was visible to the ego.
+    pub ado_visible: bool,
+}
+
+/// The result of a step (the observation is read with [`Env::observation`]).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct StepOutcome {
+    /// Reward of this step.
+    pub reward: f64,
+    /// The episode ended (collision, destination, off the map).
+    pub terminated: bool,
+    /// The episode hit the horizon.
+    pub truncated: bool,
+    /// Details.
+    pub info: StepInfo,
+}
+
+/// Errors of [`Env::step`].
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EnvError {
+    /// The action had a NaN component.
+    #[error("the action ({steering}, {acceleration}) has a NaN component")]
+    NanAction {
+        /// Steering given.
+        steering: f64,
+        /// Acceleration given.
+        acceleration: f64,
+    },
+    /// `step` before `reset`, or after the episode ended.
+    #[error("step called on a finished episode; call reset first")]
+    EpisodeOver,
+}
+
+struct VehicleSlot {
+    id: Option<EntityId>,
+    controller: AdoController,
+}
+
+/// One copy of the low-level environment.
+pub struct Env {
+    scenario: Arc<Scenario>,
+    choice: SettingChoice,
+    world: World,
+    ego: EntityId,
+    vehicles: Vec<VehicleSlot>,
+    rng: Rng,
+    setting: Setting,
+    steps: u32,
+    max_steps: u32,
+    done: bool,
+    obs: Observation,
+    last_info: StepInfo,
+}
+
+impl Env {
+    /// An environment for `scenario`; call [`Env::reset`] before stepping.
+    pub fn new(scenario: Arc<Scenario>, choice: SettingChoice) -> Self {
+        let spec = &scenario.spec;
+        let max_steps = (spec.horizon.get() / spec.dt.get()).round().max(1.0) as u32;
+        let n = spec.vehicles.len();
+        let mut env = Self {
+            world: World::new(spec.dt.get(), spec.world.width.get(), spec.world.height.get()),
+            ego: EntityId(0),
+            vehicles: spec
+                .vehicles
+                .iter()
+                .map(|v| VehicleSlot {
+                    id: None,
+                    controller: AdoController::new(v.policy.clone(), v.speed.get()),
+                })
+                .collect(),
+            rng: crate::rng::episode_rng(0, "", 0, crate::rng::Stream::Environment),
+            setting: Setting::Difficult,
+            steps: 0,
+            max_steps,
+            done: true,
+            obs: Observation {
+                values: Vec::with_capacity(scenario.layout.len()),
+                vehicles: vec![None; n],
+                ..Default::default()
+            },
+            last_info: StepInfo {
+                collision: false,
+                destination: false,
+                off_map: false,
+                t: 0.0,
+                setting: Setting::Difficult,
+                ego: EgoState::default(),
+                ado_visible: false,
+            },
+            scenario,
+            choice,
+        };
+        env.obs.values.resize(env.scenario.layout.len(), 0.0);
+        env
+    }
+
+    /// The scenario.
+    pub fn scenario(&self) -> &Arc<Scenario> {
+        &self.scenario
+    }
+
+    /// The world (for rendering and inspection).
+    pub fn world(&self) -> &World {
+        &self.world
+    }
+
+    /// The ego's entity id.
+    pub fn ego(&self) -> EntityId {
+        self.ego
+    }
+
+    /// The latest observation.
+    pub fn observation(&self) -> &Observation {
+        &self.obs
+    }
+
+    /// The latest info (after reset: the initial state).
+    pub fn info(&self) -> &StepInfo {
+        &self.last_info
+    }
+
+    /// This episode's setting.
+    pub fn setting(&self) -> Setting {
+        self.setting
+    }
+
+    /// Whether the episode has ended (or never started).
+    pub fn is_done(&self) -> bool {
+        self.done
+    }
+
+    /// Starts an episode with the environment generator `rng` (see
+    /// [`crate::rng::episode_rng`]); returns the first observation.
+    pub fn reset(&mut self, mut rng: Rng) -> &Observation {
+        let scenario = Arc::clone(&self.scenario);
+        let spec = &scenario.spec;
+        self.setting = match self.choice {
+            SettingChoice::Difficult => Setting::Difficult,
+            SettingChoice::Easy => Setting::Easy,
+            SettingChoice::Mixed => {
+                let p = spec.settings.difficult_probability.get();
+                if uniform(&mut rng, crate::spec::Interval::new(0.0, 1.0)) < p {
+                    Setting::Difficult
+                } else {
+                    Setting::Easy
+                }
+            }
+        };
+        let mut world = World::new(spec.dt.get(), spec.world.width.get(), spec.world.height.get());
+        for s in &spec.statics {
+            world.add(static_entity(s));
+        }
+        let e = &spec.ego;
+        let heading = e.heading.get();
+        let shift = Point::from_angle(heading) * uniform(&mut rng, e.start_noise);
+        self.ego = world.add(
+            Entity::car(Point::new(e.start[0].get(), e.start[1].get()) + shift, heading)
+                .with_color(Color::EGO)
+                .with_speed_limits(e.min_speed.get(), e.max_speed.get())
+                .with_speed(e.speed.get()),
+        );
+        for (slot, v) in self.vehicles.iter_mut().zip(&spec.vehicles) {
+            let easy = self.setting == Setting::Easy;
+            if easy && v.easy == EasyRole::Absent {
+                slot.id = None;
+                continue;
+            }
+            let policy = if easy { v.easy_policy.as_ref().unwrap_or(&v.policy) } else { &v.policy };
+            slot.controller = AdoController::new(policy.clone(), v.speed.get());
+            let h = v.heading.get();
+            let start = Point::new(v.start[0].get(), v.start[1].get())
+                + Point::from_angle(h) * uniform(&mut rng, v.start_noise);
+            let mut ent = match v.kind {
+                VehicleKind::Car => Entity::car(start, h),
+                VehicleKind::Truck => {
+                    let size = v.size.map_or(Point::new(10.0, 3.0), |s| Point::new(s[0].get(), s[1].get()));
+                    Entity::truck(start, h, size)
+                }
+            };
+            if let (VehicleKind::Car, Some(s)) = (v.kind, v.size) {
+                ent.body = nearmiss_sim::Body::Rectangle {
+                    size: Point::new(s[0].get(), s[1].get()),
+                };
+            }
+            if let Some(c) = v.color {
+                ent.color = c.0;
+            }
+            ent = ent
+                .with_speed_limits(v.min_speed.get(), v.max_speed.get())
+                .with_speed(v.speed.get());
+            slot.controller.reset(&mut rng, v.speed.get());
+            slot.id = Some(world.add(ent));
+        }
+        self.world = world;
+        self.rng = rng;
+        self.steps = 0;
+        self.done = false;
+        let ado_visible = self.observe();
+        self.last_info = StepInfo {
+            collision: false,
+            destination: false,
+            off_map: false,
+            t: 0.0,
+            setting: self.setting,
+            ego: self.ego_state(),
+            ado_visible,
+        };
+        &self.obs
+    }
+
+    fn ego_state(&self) -> EgoState {
+        let e = self.world.get(self.ego);
+        EgoState {
+            x: e.center().x,
+            y: e.center().y,
+            heading: e.heading(),
+            speed: e.speed(),
+        }
+    }
+
+    /// Advances one low-level step under `action` (clipped to the scenario's bounds).
+    pub fn step(&mut self, action: Control) -> Result<StepOutcome, EnvError> {
+        if action.steering.is_nan() || action.acceleration.is_nan() {
+            return Err(EnvError::NanAction {
+                steering: action.steering,
+                acceleration: action.acceleration,
+            });
+        }
+        if self.done {
+            return Err(EnvError::EpisodeOver);
+        }
+        let spec = &self.scenario.spec;
+        let b = spec.action;
+        let control = Control::new(
+            action.steering.clamp(b.steering.lo, b.steering.hi),
+            action.acceleration.clamp(b.acceleration.lo, b.acceleration.hi),
+        );
+        self.world.set_control(self.ego, control);
+        let dt = self.world.dt;
+        for slot in &mut self.vehicles {
+            if let Some(id) = slot.id {
+                let c = slot
+                    .controller
+                    .act(self.world.get(id), self.world.get(self.ego), dt, &mut self.rng);
+                self.world.set_control(id, c);
+            }
+        }
+        self.world.tick();
+        self.steps += 1;
+
+        let collision = self.world.collision_exists(Some(self.ego));
+        let ego = self.world.get(self.ego).center();
+        let d = spec.ego.destination;
+        let destination = !collision
+            && (d.min[0].get()..=d.max[0].get()).contains(&ego.x)
+            && (d.min[1].get()..=d.max[1].get()).contains(&ego.y);
+        let off_map = !collision && !destination && !self.world.contains(self.ego);
+        let terminated = collision || destination || off_map;
+        let truncated = !terminated && self.steps >= self.max_steps;
+        let r = &spec.reward;
+        let reward = r.per_step.get()
+            + if collision { r.collision.get() } else { 0.0 }
+            + if destination { r.destination.get() } else { 0.0 };
+        self.done = terminated || truncated;
+        let ado_visible = self.observe();
+        self.last_info = StepInfo {
+            collision,
+            destination,
+            off_map,
+            t: self.world.t,
+            setting: self.setting,
+            ego: self.ego_state(),
+            ado_visible,
+        };
+        Ok(StepOutcome {
+            reward,
+            terminated,
+            truncated,
+            info: self.last_info,
+        })
+    }
+
+    /// Builds the observation; returns whether the watched car is visible.
+    fn observe(&mut self) -> bool {
+        let scenario = &self.scenario;
+        let spec = &scenario.spec;
+        let ego = self.world.get(self.ego);
+        self.obs.t = self.steps as f64 * spec.dt.get();
+        self.obs.ego = VehicleObs {
+            position: ego.center(),
+            velocity: ego.velocity(),
+            speed: ego.speed(),
+            heading: ego.heading(),
+        };
+        self.obs.ego_progress = scenario.route.project(ego.center()).0;
+        let ns = &spec.observation.noise;
+        for (i, slot) in self.vehicles.iter().enumerate() {
+            self.obs.vehicles[i] = slot.id.and_then(|id| {
+                let visible = !spec.observation.occlusion || self.world.is_visible(self.ego, id, None);
+                if !visible {
+                    return None;
+                }
+                let e = self.world.get(id);
+                let rng = &mut self.rng;
+                let position = e.center() + Point::new(noise(rng, ns), noise(rng, ns));
+                let velocity = e.velocity() + Point::new(noise(rng, ns), noise(rng, ns));
+                Some(VehicleObs {
+                    position,
+                    velocity,
+                    speed: velocity.norm(),
+                    heading: e.heading(),
+                })
+            });
+        }
+        self.obs.fill_values(&scenario.layout);
+        self.obs.vehicles[scenario.watch_index()].is_some()
+    }
+}
+
+fn static_entity(s: &StaticSpec) -> Entity {
+    let pt = |c: &[crate::spec::Finite; 2]| Point::new(c[0].get(), c[1].get());
+    let sz = |c: &[crate::spec::Positive; 2]| Point::new(c[0].get(), c[1].get());
+    let (mut e, color) = match s {
+        StaticSpec::Building { center, size, heading, color } => {
+            let mut e = Entity::rectangle_building(pt(center), sz(size));
+            e.pose.set_heading(heading.get());
+            (e, color)
+        }
+        StaticSpec::CircleBuilding { center, radius, color } => {
+            (Entity::circle_building(pt(center), radius.get()), color)
+        }
+        StaticSpec::RingBuilding { center, inner_radius, outer_radius, color } => (
+            Entity::ring_building(pt(center), inner_radius.get(), outer_radius.get()),
+            color,
+        ),
+        StaticSpec::Painting { center, size, heading, color } => (
+            Entity::painting(pt(center), sz(size), heading.get(), Color::WHITE),
+            color,
+        ),
+    };
+    if let Some(c) = color {
+        e.color = c.0;
+    }
+    e
+}

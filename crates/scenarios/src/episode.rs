@@ -1,0 +1,148 @@
+//! Running episodes and summarising them with the paper's metrics.
+
+use crate::env::{Env, Setting, SettingChoice};
+use crate::policy::Policy;
+use crate::rng::{episode_rng, Stream};
+use crate::scenario::Scenario;
+use rayon::prelude::*;
+use std::sync::Arc;
+
+/// One finished episode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct EpisodeSummary {
+    /// Episode index (its seed is derived from it).
+    pub episode: u64,
+    /// Setting.
+    pub setting: Setting,
+    /// Sum of rewards.
+    pub reward: f64,
+    /// Low-level steps.
+    pub steps: u32,
+    /// Simulated time, seconds.
+    pub time: f64,
+    /// Ended in a collision.
+    pub collision: bool,
+    /// Reached the destination.
+    pub destination: bool,
+    /// Left the map.
+    pub off_map: bool,
+    /// Hit the horizon.
+    pub truncated: bool,
+}
+
+/// Runs episode `episode` of `scenario` under `policy`; `on_step` sees every step (for
+/// recording) with the observation before the action, the action and the outcome.
+pub fn run_episode<P: Policy + ?Sized>(
+    env: &mut Env,
+    policy: &mut P,
+    master_seed: u64,
+    episode: u64,
+    mut on_step: impl FnMut(&Env, &nearmiss_sim::Control, &crate::env::StepOutcome),
+) -> EpisodeSummary {
+    let name = env.scenario().name().to_string();
+    env.reset(episode_rng(master_seed, &name, episode, Stream::Environment));
+    let mut prng = episode_rng(master_seed, &name, episode, Stream::Policy);
+    policy.reset(&mut prng);
+    let mut reward = 0.0;
+    let mut steps = 0;
+    loop {
+        let action = policy.act(env.observation(), &mut prng);
+        // Policies return finite actions; experts clamp theirs to the bounds.
+        let out = env.step(action).expect("a policy produced a NaN action");
+        on_step(env, &action, &out);
+        reward += out.reward;
+        steps += 1;
+        if out.terminated || out.truncated {
+            let i = out.info;
+            return EpisodeSummary {
+                episode,
+                setting: i.setting,
+                reward,
+                steps,
+                time: i.t,
+                collision: i.collision,
+                destination: i.destination,
+                off_map: i.off_map,
+                truncated: out.truncated,
+            };
+        }
+    }
+}
+
+/// Runs episodes `0..n` in parallel; the result is the same for any thread count.
+pub fn run_episodes<P, F>(
+    scenario: &Arc<Scenario>,
+    make_policy: F,
+    choice: SettingChoice,
+    master_seed: u64,
+    n: u64,
+) -> Vec<EpisodeSummary>
+where
+    P: Policy,
+    F: Fn() -> P + Sync,
+{
+    let chunk = 64u64;
+    let chunks: Vec<u64> = (0..n.div_ceil(chunk)).collect();
+    chunks
+        .par_iter()
+        .flat_map_iter(|&c| {
+            let mut env = Env::new(Arc::clone(scenario), choice);
+            let mut policy = make_policy();
+            let end = ((c + 1) * chunk).min(n);
+            (c * chunk..end)
+                .map(|e| run_episode(&mut env, &mut policy, master_seed, e, |_, _, _| {}))
+                .collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+/// The paper's metrics over a set of episodes.
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
+pub struct Metrics {
+    /// Number of episodes.
+    pub episodes: usize,
+    /// Mean episode reward.
+    pub reward_mean: f64,
+    /// Half-width of the 95 % confidence interval of the mean reward (1.96 · s / √n).
+    pub reward_ci95: f64,
+    /// Collisions over difficult-setting episodes (NaN if there were none).
+    pub collision_rate: f64,
+    /// Episodes that reached the destination, over all episodes.
+    pub success_rate: f64,
+    /// Mean simulated time of the episodes that reached the destination, seconds.
+    pub completion_time_mean: f64,
+    /// Difficult-setting episodes.
+    pub difficult_episodes: usize,
+    /// Collisions over easy-setting episodes.
+    pub easy_collision_rate: f64,
+}
+
+impl Metrics {
+    /// Summarises `episodes`.
+    pub fn of(episodes: &[EpisodeSummary]) -> Self {
+        let n = episodes.len();
+        let mean = |xs: &mut dyn Iterator<Item = f64>| {
+            let (s, k) = xs.fold((0.0, 0usize), |(s, k), x| (s + x, k + 1));
+            if k == 0 { f64::NAN } else { s / k as f64 }
+        };
+        let reward_mean = mean(&mut episodes.iter().map(|e| e.reward));
+        let var = if n > 1 {
+            episodes.iter().map(|e| (e.reward - reward_mean).powi(2)).sum::<f64>() / (n - 1) as f64
+        } else {
+            0.0
+        };
+        let rate = |s: Setting| {
+            mean(&mut episodes.iter().filter(|e| e.setting == s).map(|e| e.collision as u8 as f64))
+        };
+        Self {
+            episodes: n,
+            reward_mean,
+            reward_ci95: 1.96 * (var / n.max(1) as f64).sqrt(),
+            collision_rate: rate(Setting::Difficult),
+            success_rate: mean(&mut episodes.iter().map(|e| e.destination as u8 as f64)),
+            completion_time_mean: mean(&mut episodes.iter().filter(|e| e.destination).map(|e| e.time)),
+            difficult_episodes: episodes.iter().filter(|e| e.setting == Setting::Difficult).count(),
+            easy_collision_rate: rate(Setting::Easy),
+        }
+    }
+}

@@ -1,0 +1,28 @@
+//! # nearmiss-scenarios
+//!
+//! The five near-accident scenarios of H-ReIL and everything needed to drive in them: scenario
+//! files ([`spec`]) and their loading ([`scenario`]), ado-car behaviours ([`ado`]), rule-based
+//! experts with one parameter set per mode ([`expert`]), observations ([`observation`]), the
+//! low-level environment P_l ([`env`]) and its vectorised form ([`vec_env`]), and episode
+//! running with the paper's metrics ([`episode`]).
+//!
+//! Data flows one way: scenario file → world (from `nearmiss-sim`) → environment → policy.
+
+pub mod ado;
+pub mod env;
+pub mod episode;
+pub mod expert;
+pub mod observation;
+pub mod policy;
+pub mod rng;
+pub mod route;
+pub mod scenario;
+pub mod spec;
+
+pub use env::{Env, EnvError, Setting, SettingChoice, StepInfo, StepOutcome};
+pub use episode::{run_episode, run_episodes, EpisodeSummary, Metrics};
+pub use expert::{Expert, ModeSwitcher, SwitchRule};
+pub use observation::Observation;
+pub use policy::Policy;
+pub use scenario::{Scenario, BUILTIN};
+pub use spec::{ScenarioSpec, SpecError};

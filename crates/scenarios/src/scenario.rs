@@ -1,0 +1,194 @@
+//! A loaded scenario: the validated file plus what is derived from it once (routes, the
+//! observation layout, the experts' context). The five built-ins are embedded in the binary.
+
+use crate::expert::{Expert, ExpertContext, ModeSwitcher, SwitchRule};
+use crate::policy::Policy;
+use crate::observation::Component;
+use crate::route::Route;
+use crate::spec::{ScenarioSpec, SpecError};
+use nearmiss_sim::geometry::Point;
+use std::path::Path;
+use std::sync::Arc;
+
+/// The built-in scenario files, by name.
+pub const BUILTIN: [(&str, &str); 5] = [
+    ("cross-traffic", include_str!("../../../scenarios/cross-traffic.toml")),
+    ("halting-car", include_str!("../../../scenarios/halting-car.toml")),
+    ("wrong-direction", include_str!("../../../scenarios/wrong-direction.toml")),
+    ("unprotected-turn", include_str!("../../../scenarios/unprotected-turn.toml")),
+    ("merge", include_str!("../../../scenarios/merge.toml")),
+];
+
+/// A scenario ready to simulate.
+#[derive(Debug)]
+pub struct Scenario {
+    /// The file's content, validated.
+    pub spec: ScenarioSpec,
+    /// The TOML text it came from.
+    pub source: String,
+    /// Where it came from (`builtin:NAME` or a path).
+    pub origin: String,
+    /// Observation layout, in order.
+    pub layout: Vec<Component>,
+    /// The ego's route.
+    pub route: Arc<Route>,
+    expert_ctx: Arc<ExpertContext>,
+}
+
+fn points(p: &[[crate::spec::Finite; 2]]) -> Vec<Point> {
+    p.iter().map(|q| Point::new(q[0].get(), q[1].get())).collect()
+}
+
+impl Scenario {
+    /// Builds a scenario from validated parts.
+    pub fn from_source(source: &str, origin: &str) -> Result<Self, SpecError> {
+        let spec = ScenarioSpec::parse(source, origin)?;
+        let names: Vec<&str> = spec.vehicles.iter().map(|v| v.name.as_str()).collect();
+        let layout = spec
+            .observation
+            .components
+            .iter()
+            .map(|c| Component::parse(c, &names))
+            .collect::<Result<Vec<_>, _>>()
+            .expect("validated by ScenarioSpec::parse");
+        let route = Arc::new(Route::new(points(&spec.ego.route)));
+        let alternative_route = spec
+            .ego
+            .alternative_route
+            .as_ref()
+            .map(|r| Arc::new(Route::new(points(r))));
+        let index = |n: &str| names.iter().position(|v| *v == n);
+        let expert_ctx = Arc::new(ExpertContext {
+            spec: spec.expert.clone(),
+            route: Arc::clone(&route),
+            alternative_route,
+            watch: index(&spec.expert.watch).expect("validated"),
+            front: spec.expert.front.as_deref().and_then(index),
+            bounds: spec.action,
+            dt: spec.dt.get(),
+            wheelbase: 4.0,
+        });
+        Ok(Self {
+            spec,
+            source: source.to_string(),
+            origin: origin.to_string(),
+            layout,
+            route,
+            expert_ctx,
+        })
+    }
+
+    /// A built-in scenario by name.
+    pub fn builtin(name: &str) -> Option<Result<Self, SpecError>> {
+        BUILTIN
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(n, src)| Self::from_source(src, &format!("builtin:{n}")))
+    }
+
+    /// A built-in name, or else a path to a scenario file.
+    pub fn load(name_or_path: &str) -> Result<Self, SpecError> {
+        if let Some(s) = Self::builtin(name_or_path) {
+            return s;
+        }
+        let path = Path::new(name_or_path);
+        if !path.exists() {
+            let names: Vec<&str> = BUILTIN.iter().map(|(n, _)| *n).collect();
+            return Err(SpecError {
+                file: name_or_path.to_string(),
+                line: None,
+                column: None,
+                message: format!(
+                    "no such built-in scenario or file; built-ins: {}",
+                    names.join(", ")
+                ),
+            });
+        }
+        let source = std::fs::read_to_string(path).map_err(|e| SpecError {
+            file: name_or_path.to_string(),
+            line: None,
+            column: None,
+            message: format!("cannot read the file: {e}"),
+        })?;
+        Self::from_source(&source, name_or_path)
+    }
+
+    /// The scenario's name.
+    pub fn name(&self) -> &str {
+        &self.spec.name
+    }
+
+    /// Number of driving modes.
+    pub fn mode_count(&self) -> usize {
+        self.spec.modes.len()
+    }
+
+    /// Observation component names, in layout order.
+    pub fn component_names(&self) -> &[String] {
+        &self.spec.observation.components
+    }
+
+    /// Index (in `spec.vehicles`) of the car whose path conflicts with the ego's.
+    pub fn watch_index(&self) -> usize {
+        self.expert_ctx.watch
+    }
+
+    /// The rule-based expert for mode `index`.
+    pub fn expert(&self, index: usize) -> Expert {
+        Expert::new(Arc::clone(&self.expert_ctx), self.spec.modes[index].clone())
+    }
+
+    /// The policy called `name`: a mode name (its expert), `random-mode` (a uniformly random
+    /// mode every `decision_steps` steps) or `hand-switch` (the file's hand-written rule).
+    pub fn named_policy(&self, name: &str) -> Option<Box<dyn Policy>> {
+        let steps = self.spec.decision_steps;
+        match name {
+            "random-mode" => Some(Box::new(ModeSwitcher::new(self.experts(), SwitchRule::Random, steps))),
+            "hand-switch" => {
+                let h = &self.spec.hand_switch;
+                let rule = SwitchRule::Zone {
+                    zone: h.zone,
+                    near: h.near.map(|r| r.get()),
+                    watch: self.watch_index(),
+                    inside: self.spec.mode_index(&h.inside)?,
+                    outside: self.spec.mode_index(&h.outside)?,
+                };
+                Some(Box::new(ModeSwitcher::new(self.experts(), rule, steps)))
+            }
+            _ => self.spec.mode_index(name).map(|i| Box::new(self.expert(i)) as Box<dyn Policy>),
+        }
+    }
+
+    /// Names accepted by [`Scenario::named_policy`].
+    pub fn policy_names(&self) -> Vec<String> {
+        let mut v: Vec<String> = self.spec.modes.iter().map(|m| m.name.clone()).collect();
+        v.push("random-mode".into());
+        v.push("hand-switch".into());
+        v
+    }
+
+    /// One expert per mode, in mode order.
+    pub fn experts(&self) -> Vec<Expert> {
+        (0..self.mode_count()).map(|i| self.expert(i)).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn builtins_load() {
+        for (name, _) in BUILTIN {
+            let s = Scenario::builtin(name).unwrap().unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(s.name(), name);
+            assert!(s.mode_count() >= 2);
+        }
+    }
+
+    #[test]
+    fn unknown_name_lists_builtins() {
+        let e = Scenario::load("no-such-scenario").unwrap_err();
+        assert!(e.to_string().contains("cross-traffic"));
+    }
+}
