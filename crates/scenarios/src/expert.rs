@@ -125,7 +125,9 @@ impl Expert {
                     let (s_ado, lateral) = ctx.route.project(a.position);
                     let tangent = ctx.route.point_at(s_ado + 1.0) - ctx.route.point_at(s_ado);
                     let normal = tangent.perp() * (1.0 / tangent.norm().max(1e-9));
-                    let towards = -(a.velocity.dot(normal)) * lateral.signum();
+                    // Sideways speed from the (noise-free) heading, so that a car holding its
+                    // lane does not look as if it were swerving.
+                    let towards = -(Point::from_angle(a.heading).dot(normal)) * a.speed * lateral.signum();
                     let half = ctx.spec.lane_half_width.map_or(0.0, |h| h.get());
                     (towards > 0.1 && s_ado > s - CAR_LENGTH).then(|| {
                         (s_ado - s + CAR_LENGTH, (lateral.abs() - half).max(0.0) / towards)
@@ -187,33 +189,54 @@ impl Expert {
         let v = obs.ego.speed;
         let axis = Point::from_angle(obs.ego.heading);
         let front = ctx.front.and_then(|i| obs.vehicles[i]);
-        // Longitudinal offsets of the target lane's cars (positive ahead of the ego).
-        let offsets = [watched, front].map(|c| c.map(|c| (c.position - obs.ego.position).dot(axis)));
-        let ahead = offsets.iter().flatten().filter(|&&d| d > 0.0).fold(f64::INFINITY, |m, &d| m.min(d));
-        let behind = offsets.iter().flatten().filter(|&&d| d <= 0.0).fold(f64::INFINITY, |m, &d| m.min(-d));
-        let (front_gap, rear_gap) = (ahead - CAR_LENGTH, behind - CAR_LENGTH);
-        if !self.merging {
-            let need_front = self.mode.front_gap.map_or(0.0, |g| g.get());
-            let need_rear = self.mode.rear_gap.map_or(0.0, |g| g.get());
-            if front_gap >= need_front && rear_gap >= need_rear {
-                self.merging = true;
+        // The target lane's cars: nearest ahead and nearest behind, by longitudinal offset.
+        let mut ahead: Option<(f64, VehicleObs)> = None;
+        let mut behind: Option<(f64, VehicleObs)> = None;
+        for c in [watched, front].into_iter().flatten() {
+            let d = (c.position - obs.ego.position).dot(axis);
+            if d > 0.0 {
+                if ahead.is_none_or(|(a, _)| d < a) {
+                    ahead = Some((d, c));
+                }
+            } else if behind.is_none_or(|(b, _)| -d < b) {
+                behind = Some((-d, c));
             }
         }
-        if self.merging {
-            // In the target lane: keep a time headway to whatever is ahead.
-            let headway = self.mode.headway.map_or(1.0, |h| h.get());
-            return if front_gap > headway * v { self.go(rng) } else { self.brake(rng) };
+        let front_gap = ahead.map_or(f64::INFINITY, |(d, _)| d - CAR_LENGTH);
+        let rear_gap = behind.map_or(f64::INFINITY, |(d, _)| d - CAR_LENGTH);
+        let headway = self.mode.headway.map_or(1.0, |h| h.get());
+        if !self.merging {
+            // The gap behind must also absorb the follower's closing speed over the headway.
+            let closing = behind.map_or(0.0, |(_, c)| (c.speed - v).max(0.0));
+            let need_front = self.mode.front_gap.map_or(0.0, |g| g.get());
+            let need_rear = self.mode.rear_gap.map_or(0.0, |g| g.get()) + closing * headway;
+            if front_gap >= need_front && rear_gap >= need_rear {
+                self.merging = true;
+            } else {
+                // On the on-ramp, waiting for a gap: stop early enough to still steer over
+                // before the ramp ends, and let a close follower pass.
+                let remaining = ctx.route.length() - obs.ego_progress;
+                let stopping = v * v / (2.0 * (-mid(self.mode.brake)).max(0.5));
+                return if remaining < stopping + MERGE_LENGTH {
+                    self.brake(rng)
+                } else if rear_gap < need_rear && rear_gap < 2.0 * MERGE_LENGTH {
+                    0.5 * self.brake(rng)
+                } else {
+                    self.go(rng)
+                };
+            }
         }
-        // On the on-ramp, waiting for a gap: drive on, but stop before the ramp ends.
-        let remaining = ctx.route.length() - obs.ego_progress;
-        let stopping = v * v / (2.0 * (-mid(self.mode.brake)).max(0.5)) + 2.0;
-        if remaining < stopping + CAR_LENGTH {
-            self.brake(rng)
-        } else {
+        // In (or moving into) the target lane: keep a time headway to whatever is ahead.
+        if front_gap > headway * v {
             self.go(rng)
+        } else {
+            self.brake(rng)
         }
     }
 }
+
+/// Distance a lane change needs, metres.
+const MERGE_LENGTH: f64 = 15.0;
 
 fn mid(i: Interval) -> f64 {
     0.5 * (i.lo + i.hi)
@@ -280,12 +303,15 @@ pub enum SwitchRule {
     /// Uniformly at random at every decision (the paper's Random baseline).
     Random,
     /// A hand-written rule: mode `inside` while the ego's route progress is within `zone`
-    /// (metres) or the watched car is observed ahead within `near` metres, `outside` otherwise.
+    /// (metres), the watched car is observed ahead within `near` metres and faster than
+    /// `faster_than` m/s (an absent condition holds), `outside` otherwise.
     Zone {
         /// Progress interval, metres.
         zone: Option<Interval>,
         /// Distance to the observed watched car, metres.
         near: Option<f64>,
+        /// Speed of the observed watched car, m/s.
+        faster_than: Option<f64>,
         /// Index of the watched car in the observation.
         watch: usize,
         /// Mode index inside the zone.
@@ -324,15 +350,16 @@ impl<P: Policy> Policy for ModeSwitcher<P> {
                 SwitchRule::Random => {
                     (uniform(rng, Interval::new(0.0, self.modes.len() as f64)) as usize).min(self.modes.len() - 1)
                 }
-                SwitchRule::Zone { zone, near, watch, inside, outside } => {
-                    let in_zone = zone.is_some_and(|z| z.contains(obs.ego_progress));
-                    let close = near.is_some_and(|r| {
+                SwitchRule::Zone { zone, near, faster_than, watch, inside, outside } => {
+                    let in_zone = zone.is_none_or(|z| z.contains(obs.ego_progress));
+                    let close = near.is_none_or(|r| {
                         obs.vehicles[watch].is_some_and(|a| {
                             let rel = a.position - obs.ego.position;
                             rel.norm() < r && rel.dot(Point::from_angle(obs.ego.heading)) > 0.0
                         })
                     });
-                    if in_zone || close {
+                    let fast = faster_than.is_none_or(|f| obs.vehicles[watch].is_some_and(|a| a.speed > f));
+                    if in_zone && close && fast {
                         inside
                     } else {
                         outside

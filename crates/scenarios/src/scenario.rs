@@ -149,6 +149,7 @@ impl Scenario {
                 let rule = SwitchRule::Zone {
                     zone: h.zone,
                     near: h.near.map(|r| r.get()),
+                    faster_than: h.faster_than.map(|f| f.get()),
                     watch: self.watch_index(),
                     inside: self.spec.mode_index(&h.inside)?,
                     outside: self.spec.mode_index(&h.outside)?,

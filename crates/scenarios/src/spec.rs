@@ -51,8 +51,9 @@ pub struct ScenarioSpec {
     pub hand_switch: HandSwitchSpec,
 }
 
-/// A hand-written switching rule: mode `inside` while the ego is within a stretch of its route
-/// or the watched car is observed ahead of it within `near` metres, mode `outside` otherwise.
+/// A hand-written switching rule: mode `inside` while the ego is within a stretch of its route,
+/// the watched car is observed ahead of it within `near` metres and faster than `faster_than`
+/// (a condition left out holds), mode `outside` otherwise.
 #[derive(Clone, Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct HandSwitchSpec {
@@ -62,6 +63,9 @@ pub struct HandSwitchSpec {
     /// Distance (centre to centre, metres) within which an observed watched car ahead counts.
     #[serde(default)]
     pub near: Option<Positive>,
+    /// Speed, m/s, above which the observed watched car counts (it is speeding up to block).
+    #[serde(default)]
+    pub faster_than: Option<NonNegative>,
     /// Mode used inside the stretch.
     pub inside: String,
     /// Mode used elsewhere.

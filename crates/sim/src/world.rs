@@ -171,6 +171,8 @@ impl World {
         let eye = self.entities[observer.0].center();
         let facing = self.entities[observer.0].pose.axis();
         let cos_half = fov.map(|f| f.half_angle.min(std::f64::consts::PI).cos());
+        // The blocker that hid one sight point usually hides the next: try it first.
+        let mut last_blocker = None;
         self.entities[target.0].sight_targets().iter().any(|&p| {
             if let (Some(f), Some(cos_half)) = (fov, cos_half) {
                 let d = p - eye;
@@ -179,26 +181,36 @@ impl World {
                     return false;
                 }
             }
-            self.line_of_sight(eye, p, observer, target)
+            let seg = Segment::new(eye, p);
+            if last_blocker.is_some_and(|i| self.blocks(i, &seg)) {
+                return false;
+            }
+            match self.first_blocker(&seg, observer, target) {
+                Some(i) => {
+                    last_blocker = Some(i);
+                    false
+                }
+                None => true,
+            }
         })
+    }
+
+    /// Whether entity `i` blocks the view along `seg`.
+    #[inline]
+    fn blocks(&self, i: usize, seg: &Segment) -> bool {
+        let e = &self.entities[i];
+        e.blocks_view && geometry::segment_intersects(seg, &e.shape())
+    }
+
+    /// The first view-blocking entity (other than `skip_a`, `skip_b`) that `seg` meets.
+    fn first_blocker(&self, seg: &Segment, skip_a: EntityId, skip_b: EntityId) -> Option<usize> {
+        (0..self.entities.len()).find(|&i| i != skip_a.0 && i != skip_b.0 && self.blocks(i, seg))
     }
 
     /// True when the segment `from`–`to` meets no view-blocking entity other than `skip_a` and
     /// `skip_b`.
-    pub fn line_of_sight(
-        &self,
-        from: Point,
-        to: Point,
-        skip_a: EntityId,
-        skip_b: EntityId,
-    ) -> bool {
-        let seg = Segment::new(from, to);
-        self.entities.iter().enumerate().all(|(i, e)| {
-            i == skip_a.0
-                || i == skip_b.0
-                || !e.blocks_view
-                || !geometry::segment_intersects(&seg, &e.shape())
-        })
+    pub fn line_of_sight(&self, from: Point, to: Point, skip_a: EntityId, skip_b: EntityId) -> bool {
+        self.first_blocker(&Segment::new(from, to), skip_a, skip_b).is_none()
     }
 }
 

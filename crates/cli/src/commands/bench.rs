@@ -1,6 +1,8 @@
 //! `nearmiss bench …`: throughput measurements printed as a table or one JSON object.
 
 use anyhow::Result;
+use nearmiss_scenarios::{run_episode, Env, Scenario, SettingChoice};
+use std::sync::Arc;
 use nearmiss_sim::bench::BenchWorld;
 use nearmiss_sim::geometry::{parry_bridge, Shape};
 use rayon::prelude::*;
@@ -14,6 +16,26 @@ pub enum Bench {
     /// The simulator alone: two cars on Halting Car's road, each step = tick both cars and check
     /// the ego against the other car and both buildings.
     Sim(SimArgs),
+    /// The full environment with an expert driving: dynamics, ado policy, observation with
+    /// noise and occlusion, collision checks, episode resets.
+    Env(EnvArgs),
+}
+
+/// Flags of `nearmiss bench env`.
+#[derive(clap::Args)]
+pub struct EnvArgs {
+    /// A built-in scenario name or a scenario file.
+    #[arg(long, default_value = "halting-car")]
+    scenario: String,
+    /// The expert mode that drives.
+    #[arg(long, default_value = "aggressive")]
+    mode: String,
+    /// Steps per measurement.
+    #[arg(long, default_value_t = 5_000_000)]
+    steps: u64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Flags of `nearmiss bench sim`.
@@ -31,6 +53,7 @@ pub struct SimArgs {
 pub fn run(bench: Bench) -> Result<()> {
     match bench {
         Bench::Sim(args) => sim(args),
+        Bench::Env(args) => env(args),
     }
 }
 
@@ -113,6 +136,63 @@ fn sim(args: SimArgs) -> Result<()> {
         );
         println!("  one world, parry collisions  {:>14.0} steps/s", one_parry);
         println!("  {worlds} worlds, all threads     {:>14.0} steps/s", all);
+    }
+    Ok(())
+}
+
+/// Steps an environment under `policy` for at least `steps` steps, resetting between episodes;
+/// returns the steps taken.
+fn drive(scenario: &Arc<Scenario>, mode: usize, first_episode: u64, steps: u64) -> u64 {
+    let mut env = Env::new(Arc::clone(scenario), SettingChoice::Mixed);
+    let mut policy = scenario.expert(mode);
+    let mut done = 0u64;
+    let mut episode = first_episode;
+    while done < steps {
+        let s = run_episode(&mut env, &mut policy, 0, episode, |_, _, _| {});
+        done += s.steps as u64;
+        episode += 1;
+    }
+    done
+}
+
+fn env(args: EnvArgs) -> Result<()> {
+    let scenario = crate::commands::run::load_scenario(&args.scenario)?;
+    let Some(mode) = scenario.spec.mode_index(&args.mode) else {
+        crate::user_bail!(
+            "unknown mode {:?}; the scenario's modes are {}",
+            args.mode,
+            scenario.spec.mode_names().join(", ")
+        );
+    };
+    let steps = args.steps.max(10_000);
+    drive(&scenario, mode, 1_000_000, steps / 10);
+    let start = Instant::now();
+    let done = drive(&scenario, mode, 0, steps);
+    let one = done as f64 / start.elapsed().as_secs_f64();
+
+    let threads = rayon::current_num_threads();
+    let workers = (threads * 4) as u64;
+    let start = Instant::now();
+    let done: u64 = (0..workers)
+        .into_par_iter()
+        .map(|w| drive(&scenario, mode, w * 1_000_000, steps / workers))
+        .sum();
+    let all = done as f64 / start.elapsed().as_secs_f64();
+    if args.json {
+        let out = json!({
+            "benchmark": "env",
+            "scenario": scenario.name(),
+            "mode": args.mode,
+            "steps": steps,
+            "threads": threads,
+            "steps_per_sec_1thread": one.round(),
+            "steps_per_sec_all_threads": all.round(),
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!("nearmiss bench env — {} with the {} expert, {steps} steps, {threads} threads", scenario.name(), args.mode);
+        println!("  one env, one thread   {:>12.0} steps/s", one);
+        println!("  all threads           {:>12.0} steps/s", all);
     }
     Ok(())
 }

@@ -1,6 +1,6 @@
 //! Overlap tests between two shapes.
 //!
-//! Box–box uses the separating-axis theorem with a bounding-circle early exit; it is checked
+//! Box–box uses the separating-axis theorem after a bounding-box early exit; it is checked
 //! against parry's `intersection_test` on random pairs in the tests (see `parry_bridge`).
 //! The specialised test exists because it is the simulator's hot path: `nearmiss bench sim`
 //! reports both timings.
@@ -31,8 +31,9 @@ pub fn intersects(a: &Shape, b: &Shape) -> bool {
 #[inline]
 pub(crate) fn box_box(p: &OrientedBox, q: &OrientedBox) -> bool {
     let d = q.center - p.center;
-    let reach = p.bounding_radius() + q.bounding_radius();
-    if d.norm_squared() > reach * reach {
+    // Bounding boxes first: exact for axis-aligned buildings, and free of square roots.
+    let (pe, qe) = (p.aabb_half_extents(), q.aabb_half_extents());
+    if d.x.abs() > pe.x + qe.x || d.y.abs() > pe.y + qe.y {
         return false;
     }
     // In 2D the four candidate axes are the two edge normals of each box.

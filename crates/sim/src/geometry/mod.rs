@@ -164,6 +164,14 @@ impl OrientedBox {
         [c + u + v, c - u + v, c - u - v, c + u - v]
     }
 
+    /// Half-size of the axis-aligned bounding box (about the same centre).
+    #[inline]
+    pub fn aabb_half_extents(&self) -> Point {
+        let (ax, ay) = (self.axis.x.abs(), self.axis.y.abs());
+        let h = self.half_extents;
+        Point::new(ax * h.x + ay * h.y, ay * h.x + ax * h.y)
+    }
+
     /// Radius of the smallest circle about the centre that contains the box.
     #[inline]
     pub fn bounding_radius(&self) -> f64 {

@@ -17,6 +17,16 @@ pub fn segment_intersects(s: &Segment, shape: &Shape) -> bool {
 /// Liang–Barsky clipping of the segment against the box's slabs, in the box's frame.
 #[inline]
 fn segment_box(s: &Segment, b: &OrientedBox) -> bool {
+    // Bounding boxes first: most blockers are nowhere near a given line of sight.
+    let e = b.aabb_half_extents();
+    let c = b.center;
+    if s.a.x.max(s.b.x) < c.x - e.x
+        || s.a.x.min(s.b.x) > c.x + e.x
+        || s.a.y.max(s.b.y) < c.y - e.y
+        || s.a.y.min(s.b.y) > c.y + e.y
+    {
+        return false;
+    }
     let p = b.to_local(s.a);
     let q = b.to_local(s.b);
     let d = q - p;
