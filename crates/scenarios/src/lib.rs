@@ -19,6 +19,7 @@ pub mod rng;
 pub mod route;
 pub mod scenario;
 pub mod spec;
+pub mod vec_env;
 
 pub use env::{Env, EnvError, Setting, SettingChoice, StepInfo, StepOutcome};
 pub use episode::{run_episode, run_episodes, EpisodeSummary, Metrics};
@@ -27,3 +28,4 @@ pub use observation::Observation;
 pub use policy::Policy;
 pub use scenario::{Scenario, BUILTIN};
 pub use spec::{ScenarioSpec, SpecError};
+pub use vec_env::VecEnv;

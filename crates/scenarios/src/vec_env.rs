@@ -1,0 +1,217 @@
+//! A vectorised environment: N copies of [`Env`] stepped as one call, in parallel, with
+//! automatic reset.
+//!
+//! Copy `i` plays episodes `i, i + N, i + 2N, …` of the master seed, so every copy's sequence of
+//! episodes — and therefore every result — is the same whatever the number of threads.
+//!
+//! Auto-reset happens in the same call: when copy `i` ends an episode, its final observation is
+//! kept in [`VecEnv::final_observation`], and [`VecEnv::observations`] already holds the first
+//! observation of its next episode (the reward, flags and info are those of the final step).
+
+use crate::env::{Env, EnvError, SettingChoice, StepInfo, StepOutcome};
+use crate::rng::{episode_rng, Stream};
+use crate::scenario::Scenario;
+use nearmiss_sim::Control;
+use rayon::prelude::*;
+use std::sync::Arc;
+
+struct Slot {
+    env: Env,
+    episode: u64,
+    outcome: Option<StepOutcome>,
+    final_obs: Option<Vec<f32>>,
+}
+
+/// N environments stepped together.
+pub struct VecEnv {
+    slots: Vec<Slot>,
+    master_seed: u64,
+    obs_dim: usize,
+    obs: Vec<f32>,
+}
+
+impl VecEnv {
+    /// `n` copies of `scenario`'s environment.
+    pub fn new(scenario: Arc<Scenario>, choice: SettingChoice, n: usize) -> Self {
+        let obs_dim = scenario.layout.len();
+        let slots = (0..n)
+            .map(|i| Slot {
+                env: Env::new(Arc::clone(&scenario), choice),
+                episode: i as u64,
+                outcome: None,
+                final_obs: None,
+            })
+            .collect();
+        Self {
+            slots,
+            master_seed: 0,
+            obs_dim,
+            obs: vec![0.0; n * obs_dim],
+        }
+    }
+
+    /// Number of copies.
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Whether there are no copies.
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+
+    /// Observation length.
+    pub fn observation_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Resets every copy: copy `i` starts episode `i` of `master_seed`.
+    pub fn reset(&mut self, master_seed: u64) -> &[f32] {
+        self.master_seed = master_seed;
+        self.slots.par_iter_mut().enumerate().for_each(|(i, s)| {
+            s.episode = i as u64;
+            s.outcome = None;
+            s.final_obs = None;
+            start_episode(&mut s.env, master_seed, s.episode);
+        });
+        self.gather();
+        &self.obs
+    }
+
+    /// Steps copy `i` with `actions[i]`; finished copies reset themselves.
+    pub fn step(&mut self, actions: &[Control]) -> Result<&[f32], EnvError> {
+        assert_eq!(actions.len(), self.slots.len(), "one action per environment");
+        if let Some(a) = actions.iter().find(|a| a.steering.is_nan() || a.acceleration.is_nan()) {
+            return Err(EnvError::NanAction {
+                steering: a.steering,
+                acceleration: a.acceleration,
+            });
+        }
+        let (seed, n) = (self.master_seed, self.slots.len() as u64);
+        let results: Vec<Result<(), EnvError>> = self
+            .slots
+            .par_iter_mut()
+            .zip(actions.par_iter())
+            .map(|(s, a)| {
+                let out = s.env.step(*a)?;
+                s.final_obs = None;
+                if out.terminated || out.truncated {
+                    s.final_obs = Some(s.env.observation().values.clone());
+                    s.episode += n;
+                    start_episode(&mut s.env, seed, s.episode);
+                }
+                s.outcome = Some(out);
+                Ok(())
+            })
+            .collect();
+        results.into_iter().collect::<Result<(), _>>()?;
+        self.gather();
+        Ok(&self.obs)
+    }
+
+    fn gather(&mut self) {
+        let d = self.obs_dim;
+        for (i, s) in self.slots.iter().enumerate() {
+            self.obs[i * d..(i + 1) * d].copy_from_slice(&s.env.observation().values);
+        }
+    }
+
+    /// Observations, row-major (copy-major): `len() × observation_dim()`.
+    pub fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// The last step's outcome of copy `i` (`None` right after reset).
+    pub fn outcome(&self, i: usize) -> Option<&StepOutcome> {
+        self.slots[i].outcome.as_ref()
+    }
+
+    /// The last step's info of copy `i`.
+    pub fn info(&self, i: usize) -> &StepInfo {
+        self.slots[i].outcome.as_ref().map_or(self.slots[i].env.info(), |o| &o.info)
+    }
+
+    /// If copy `i`'s last step ended an episode, its final observation.
+    pub fn final_observation(&self, i: usize) -> Option<&[f32]> {
+        self.slots[i].final_obs.as_deref()
+    }
+
+    /// The episode index copy `i` is playing.
+    pub fn episode(&self, i: usize) -> u64 {
+        self.slots[i].episode
+    }
+
+    /// Copy `i` itself (for rendering).
+    pub fn env(&self, i: usize) -> &Env {
+        &self.slots[i].env
+    }
+}
+
+fn start_episode(env: &mut Env, master_seed: u64, episode: u64) {
+    let name = env.scenario().name().to_string();
+    env.reset(episode_rng(master_seed, &name, episode, Stream::Environment));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::policy::Policy;
+    use crate::rng::Rng;
+    use rand::SeedableRng;
+
+    /// Drives every copy with the aggressive expert for `steps` steps; returns all observations.
+    fn rollout(threads: usize, steps: usize) -> Vec<f32> {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| {
+            let s = Arc::new(Scenario::builtin("cross-traffic").unwrap().unwrap());
+            let mut v = VecEnv::new(Arc::clone(&s), SettingChoice::Mixed, 16);
+            let mut experts: Vec<_> = (0..16).map(|_| s.expert(0)).collect();
+            let mut rng = Rng::seed_from_u64(5);
+            for e in &mut experts {
+                e.reset(&mut rng);
+            }
+            let mut trace = v.reset(3).to_vec();
+            for _ in 0..steps {
+                let actions: Vec<Control> = (0..16)
+                    .map(|i| experts[i].act(v.env(i).observation(), &mut rng))
+                    .collect();
+                trace.extend_from_slice(v.step(&actions).unwrap());
+                for (i, e) in experts.iter_mut().enumerate() {
+                    if v.final_observation(i).is_some() {
+                        e.reset(&mut rng);
+                    }
+                }
+            }
+            trace
+        })
+    }
+
+    #[test]
+    fn identical_for_any_thread_count() {
+        let one = rollout(1, 400);
+        let two = rollout(2, 400);
+        assert_eq!(one.len(), two.len());
+        assert!(one.iter().zip(&two).all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
+    #[test]
+    fn copy_i_plays_episode_i_then_i_plus_n() {
+        let s = Arc::new(Scenario::builtin("halting-car").unwrap().unwrap());
+        let mut v = VecEnv::new(Arc::clone(&s), SettingChoice::Mixed, 3);
+        v.reset(11);
+        let mut single = Env::new(Arc::clone(&s), SettingChoice::Mixed);
+        single.reset(episode_rng(11, "halting-car", 2, Stream::Environment));
+        assert_eq!(v.env(2).observation().values, single.observation().values);
+        // Drive everything with full throttle until copy 0 ends its first episode.
+        let full = vec![Control::new(0.0, 2.0); 3];
+        loop {
+            v.step(&full).unwrap();
+            if v.final_observation(0).is_some() {
+                break;
+            }
+        }
+        assert_eq!(v.episode(0), 3);
+        assert!(v.outcome(0).unwrap().terminated || v.outcome(0).unwrap().truncated);
+        assert!(v.step(&[Control::new(f64::NAN, 0.0); 3]).is_err());
+    }
+}
