@@ -8,6 +8,7 @@
 use super::{Circle, OrientedBox, Point, Ring, Shape};
 
 /// True when the two closed shapes share at least one point.
+#[inline]
 pub fn intersects(a: &Shape, b: &Shape) -> bool {
     match (a, b) {
         (Shape::Box(p), Shape::Box(q)) => box_box(p, q),

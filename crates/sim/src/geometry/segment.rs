@@ -3,6 +3,7 @@
 use super::{OrientedBox, Segment, Shape};
 
 /// True when the closed segment shares at least one point with the closed shape.
+#[inline]
 pub fn segment_intersects(s: &Segment, shape: &Shape) -> bool {
     match shape {
         Shape::Box(b) => segment_box(s, b),
