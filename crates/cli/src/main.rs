@@ -20,10 +20,14 @@ struct Cli {
 enum Command {
     /// Simulate one 4 m × 2 m car under a control sequence and print its states as CSV.
     Replay(commands::replay::Args),
-    /// Draw a world to PNG or SVG.
+    /// Draw a world to PNG, SVG or an animated GIF.
     Render(commands::render::Args),
+    /// List, show and check the scenarios.
+    Scenarios(commands::scenarios::Args),
     /// Run episodes of a scenario under a policy and summarise them.
     Run(commands::run::Args),
+    /// Collect expert demonstrations of one mode to Parquet (with a JSON sidecar).
+    Collect(commands::collect::Args),
     /// Measure throughput.
     #[command(subcommand)]
     Bench(commands::bench::Bench),
@@ -34,7 +38,9 @@ fn main() -> ExitCode {
     let result = match cli.command {
         Command::Replay(args) => commands::replay::run(args),
         Command::Render(args) => commands::render::run(args),
+        Command::Scenarios(args) => commands::scenarios::run(args),
         Command::Run(args) => commands::run::run(args),
+        Command::Collect(args) => commands::collect::run(args),
         Command::Bench(b) => commands::bench::run(b),
     };
     match result {

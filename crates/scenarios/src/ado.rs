@@ -41,7 +41,10 @@ impl AdoController {
         self.initial_speed = initial_speed;
         self.braking_left = None;
         self.triggered = false;
-        if let AdoPolicySpec::CutIn { turn_y, conflict_y, .. } = &self.spec {
+        if let AdoPolicySpec::CutIn {
+            turn_y, conflict_y, ..
+        } = &self.spec
+        {
             self.turn_y = uniform(rng, *turn_y);
             self.conflict_y = uniform(rng, *conflict_y);
         }
@@ -64,7 +67,11 @@ impl AdoController {
                 }
                 let t_me = me.center().distance_to(c) / v.max(0.1);
                 let t_ego = ego.center().distance_to(c) / ego.speed().max(0.1);
-                let u = if t_me > t_ego { uniform(rng, *accel) } else { uniform(rng, *brake) };
+                let u = if t_me > t_ego {
+                    uniform(rng, *accel)
+                } else {
+                    uniform(rng, *brake)
+                };
                 Control::new(0.0, u)
             }
             AdoPolicySpec::Halting {
@@ -84,7 +91,9 @@ impl AdoController {
                         Control::new(0.0, uniform(rng, *brake))
                     }
                     Some(_) => Control::new(0.0, uniform(rng, *resume_accel)),
-                    None if v < self.initial_speed => Control::new(0.0, uniform(rng, *cruise_accel)),
+                    None if v < self.initial_speed => {
+                        Control::new(0.0, uniform(rng, *cruise_accel))
+                    }
                     None => Control::new(0.0, HOLD),
                 }
             }
@@ -117,7 +126,11 @@ impl AdoController {
                 };
                 Control::new(steering, u)
             }
-            AdoPolicySpec::Blocker { trigger_x, max_gap, accel } => {
+            AdoPolicySpec::Blocker {
+                trigger_x,
+                max_gap,
+                accel,
+            } => {
                 let ahead = ego.center().y - me.center().y;
                 let merging = ego.center().x < trigger_x.0 && ahead > 0.0 && ahead < max_gap.0;
                 if merging {
@@ -136,7 +149,11 @@ fn steer_to_x(me: &Entity, goal_x: f64, max_steer: f64) -> f64 {
     let axis = me.pose.axis();
     // Nominal direction: ±y, whichever the vehicle faces; lateral error to the left of it.
     let south = axis.y < 0.0;
-    let lateral = if south { me.center().x - goal_x } else { goal_x - me.center().x };
+    let lateral = if south {
+        me.center().x - goal_x
+    } else {
+        goal_x - me.center().x
+    };
     let nominal = if south { 1.5 * PI } else { 0.5 * PI };
     let mut heading_err = me.heading() - nominal;
     if heading_err > PI {

@@ -67,8 +67,15 @@ impl Report {
 pub fn check(scenario: &Arc<Scenario>, episodes: u64, seed: u64) -> Report {
     let policies = ["aggressive", "timid", "hand-switch", "random-mode"];
     let measure = |policy: &str, choice| {
-        let make = || scenario.named_policy(policy).expect("a policy of every scenario");
-        Metrics::of(&run_episodes(scenario, make, choice, seed, episodes))
+        let make = || {
+            scenario
+                .named_policy(policy)
+                .expect("a policy of every scenario")
+        };
+        // Experts never produce NaN actions.
+        Metrics::of(
+            &run_episodes(scenario, make, choice, seed, episodes).expect("finite expert actions"),
+        )
     };
     let rows: Vec<PolicyRow> = policies
         .iter()
@@ -87,9 +94,11 @@ pub fn check(scenario: &Arc<Scenario>, episodes: u64, seed: u64) -> Report {
         rows,
         criteria: Vec::new(),
     };
-    let (Some(agg), Some(tim), Some(hand)) =
-        (report.row("aggressive"), report.row("timid"), report.row("hand-switch"))
-    else {
+    let (Some(agg), Some(tim), Some(hand)) = (
+        report.row("aggressive"),
+        report.row("timid"),
+        report.row("hand-switch"),
+    ) else {
         report.criteria.push(Criterion {
             name: "modes named aggressive and timid".into(),
             passed: false,

@@ -75,6 +75,8 @@ pub struct StepInfo {
     pub ego: EgoState,
     /// Whether the watched (ado) car was visible to the ego.
     pub ado_visible: bool,
+    /// The action as applied (clipped to the bounds); zero after reset.
+    pub applied: Control,
 }
 
 /// The result of a step (the observation is read with [`Env::observation`]).
@@ -124,6 +126,8 @@ pub struct Env {
     max_steps: u32,
     done: bool,
     obs: Observation,
+    /// The observation before the latest step (the one its action was chosen from).
+    prev_obs: Observation,
     last_info: StepInfo,
 }
 
@@ -134,7 +138,11 @@ impl Env {
         let max_steps = (spec.horizon.get() / spec.dt.get()).round().max(1.0) as u32;
         let n = spec.vehicles.len();
         let mut env = Self {
-            world: World::new(spec.dt.get(), spec.world.width.get(), spec.world.height.get()),
+            world: World::new(
+                spec.dt.get(),
+                spec.world.width.get(),
+                spec.world.height.get(),
+            ),
             ego: EntityId(0),
             vehicles: spec
                 .vehicles
@@ -154,6 +162,7 @@ impl Env {
                 vehicles: vec![None; n],
                 ..Default::default()
             },
+            prev_obs: Observation::default(),
             last_info: StepInfo {
                 collision: false,
                 destination: false,
@@ -162,11 +171,13 @@ impl Env {
                 setting: Setting::Difficult,
                 ego: EgoState::default(),
                 ado_visible: false,
+                applied: Control::default(),
             },
             scenario,
             choice,
         };
         env.obs.values.resize(env.scenario.layout.len(), 0.0);
+        env.prev_obs = env.obs.clone();
         env
     }
 
@@ -188,6 +199,12 @@ impl Env {
     /// The latest observation.
     pub fn observation(&self) -> &Observation {
         &self.obs
+    }
+
+    /// The observation before the latest step: the one its action was chosen from (after
+    /// reset, the same as [`Env::observation`]).
+    pub fn previous_observation(&self) -> &Observation {
+        &self.prev_obs
     }
 
     /// The latest info (after reset: the initial state).
@@ -222,7 +239,11 @@ impl Env {
                 }
             }
         };
-        let mut world = World::new(spec.dt.get(), spec.world.width.get(), spec.world.height.get());
+        let mut world = World::new(
+            spec.dt.get(),
+            spec.world.width.get(),
+            spec.world.height.get(),
+        );
         for s in &spec.statics {
             world.add(static_entity(s));
         }
@@ -230,10 +251,13 @@ impl Env {
         let heading = e.heading.get();
         let shift = Point::from_angle(heading) * uniform(&mut rng, e.start_noise);
         self.ego = world.add(
-            Entity::car(Point::new(e.start[0].get(), e.start[1].get()) + shift, heading)
-                .with_color(Color::EGO)
-                .with_speed_limits(e.min_speed.get(), e.max_speed.get())
-                .with_speed(e.speed.get()),
+            Entity::car(
+                Point::new(e.start[0].get(), e.start[1].get()) + shift,
+                heading,
+            )
+            .with_color(Color::EGO)
+            .with_speed_limits(e.min_speed.get(), e.max_speed.get())
+            .with_speed(e.speed.get()),
         );
         for (slot, v) in self.vehicles.iter_mut().zip(&spec.vehicles) {
             let easy = self.setting == Setting::Easy;
@@ -241,7 +265,11 @@ impl Env {
                 slot.id = None;
                 continue;
             }
-            let policy = if easy { v.easy_policy.as_ref().unwrap_or(&v.policy) } else { &v.policy };
+            let policy = if easy {
+                v.easy_policy.as_ref().unwrap_or(&v.policy)
+            } else {
+                &v.policy
+            };
             slot.controller = AdoController::new(policy.clone(), v.speed.get());
             let h = v.heading.get();
             let start = Point::new(v.start[0].get(), v.start[1].get())
@@ -249,7 +277,9 @@ impl Env {
             let mut ent = match v.kind {
                 VehicleKind::Car => Entity::car(start, h),
                 VehicleKind::Truck => {
-                    let size = v.size.map_or(Point::new(10.0, 3.0), |s| Point::new(s[0].get(), s[1].get()));
+                    let size = v.size.map_or(Point::new(10.0, 3.0), |s| {
+                        Point::new(s[0].get(), s[1].get())
+                    });
                     Entity::truck(start, h, size)
                 }
             };
@@ -272,6 +302,7 @@ impl Env {
         self.steps = 0;
         self.done = false;
         let ado_visible = self.observe();
+        self.prev_obs.clone_from(&self.obs);
         self.last_info = StepInfo {
             collision: false,
             destination: false,
@@ -280,6 +311,7 @@ impl Env {
             setting: self.setting,
             ego: self.ego_state(),
             ado_visible,
+            applied: Control::default(),
         };
         &self.obs
     }
@@ -309,15 +341,20 @@ impl Env {
         let b = spec.action;
         let control = Control::new(
             action.steering.clamp(b.steering.lo, b.steering.hi),
-            action.acceleration.clamp(b.acceleration.lo, b.acceleration.hi),
+            action
+                .acceleration
+                .clamp(b.acceleration.lo, b.acceleration.hi),
         );
         self.world.set_control(self.ego, control);
         let dt = self.world.dt;
         for slot in &mut self.vehicles {
             if let Some(id) = slot.id {
-                let c = slot
-                    .controller
-                    .act(self.world.get(id), self.world.get(self.ego), dt, &mut self.rng);
+                let c = slot.controller.act(
+                    self.world.get(id),
+                    self.world.get(self.ego),
+                    dt,
+                    &mut self.rng,
+                );
                 self.world.set_control(id, c);
             }
         }
@@ -336,8 +373,14 @@ impl Env {
         let r = &spec.reward;
         let reward = r.per_step.get()
             + if collision { r.collision.get() } else { 0.0 }
-            + if destination { r.destination.get() } else { 0.0 };
+            + if destination {
+                r.destination.get()
+            } else {
+                0.0
+            };
         self.done = terminated || truncated;
+        // Double buffering: keep the observation the action came from, write the new one.
+        std::mem::swap(&mut self.obs, &mut self.prev_obs);
         let ado_visible = self.observe();
         self.last_info = StepInfo {
             collision,
@@ -347,6 +390,7 @@ impl Env {
             setting: self.setting,
             ego: self.ego_state(),
             ado_visible,
+            applied: control,
         };
         Ok(StepOutcome {
             reward,
@@ -372,7 +416,8 @@ impl Env {
         let ns = &spec.observation.noise;
         for (i, slot) in self.vehicles.iter().enumerate() {
             self.obs.vehicles[i] = slot.id.and_then(|id| {
-                let visible = !spec.observation.occlusion || self.world.is_visible(self.ego, id, None);
+                let visible =
+                    !spec.observation.occlusion || self.world.is_visible(self.ego, id, None);
                 if !visible {
                     return None;
                 }
@@ -397,19 +442,36 @@ fn static_entity(s: &StaticSpec) -> Entity {
     let pt = |c: &[crate::spec::Finite; 2]| Point::new(c[0].get(), c[1].get());
     let sz = |c: &[crate::spec::Positive; 2]| Point::new(c[0].get(), c[1].get());
     let (mut e, color) = match s {
-        StaticSpec::Building { center, size, heading, color } => {
+        StaticSpec::Building {
+            center,
+            size,
+            heading,
+            color,
+        } => {
             let mut e = Entity::rectangle_building(pt(center), sz(size));
             e.pose.set_heading(heading.get());
             (e, color)
         }
-        StaticSpec::CircleBuilding { center, radius, color } => {
-            (Entity::circle_building(pt(center), radius.get()), color)
-        }
-        StaticSpec::RingBuilding { center, inner_radius, outer_radius, color } => (
+        StaticSpec::CircleBuilding {
+            center,
+            radius,
+            color,
+        } => (Entity::circle_building(pt(center), radius.get()), color),
+        StaticSpec::RingBuilding {
+            center,
+            inner_radius,
+            outer_radius,
+            color,
+        } => (
             Entity::ring_building(pt(center), inner_radius.get(), outer_radius.get()),
             color,
         ),
-        StaticSpec::Painting { center, size, heading, color } => (
+        StaticSpec::Painting {
+            center,
+            size,
+            heading,
+            color,
+        } => (
             Entity::painting(pt(center), sz(size), heading.get(), Color::WHITE),
             color,
         ),

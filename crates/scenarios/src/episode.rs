@@ -1,6 +1,7 @@
 //! Running episodes and summarising them with the paper's metrics.
 
-use crate::env::{Env, Setting, SettingChoice};
+use crate::env::{Env, EnvError, Setting, SettingChoice, StepOutcome};
+use crate::observation::Observation;
 use crate::policy::Policy;
 use crate::rng::{episode_rng, Stream};
 use crate::scenario::Scenario;
@@ -30,31 +31,53 @@ pub struct EpisodeSummary {
     pub truncated: bool,
 }
 
-/// Runs episode `episode` of `scenario` under `policy`; `on_step` sees every step (for
-/// recording) with the observation before the action, the action and the outcome.
+/// One step as a recorder sees it.
+#[derive(Clone, Copy)]
+pub struct StepRecord<'a> {
+    /// The observation the action was chosen from.
+    pub observation: &'a Observation,
+    /// The step's outcome; `outcome.info.applied` is the action after clipping.
+    pub outcome: &'a StepOutcome,
+    /// The environment after the step (for rendering).
+    pub env: &'a Env,
+}
+
+/// Runs episode `episode` of `master_seed` under `policy`; `on_step` sees every step.
+///
+/// The environment's and the policy's generators are derived from (master seed, scenario,
+/// episode), so the episode is the same wherever and on whichever thread it runs. A NaN action
+/// from the policy is an error.
 pub fn run_episode<P: Policy + ?Sized>(
     env: &mut Env,
     policy: &mut P,
     master_seed: u64,
     episode: u64,
-    mut on_step: impl FnMut(&Env, &nearmiss_sim::Control, &crate::env::StepOutcome),
-) -> EpisodeSummary {
+    mut on_step: impl FnMut(StepRecord<'_>),
+) -> Result<EpisodeSummary, EnvError> {
     let name = env.scenario().name().to_string();
-    env.reset(episode_rng(master_seed, &name, episode, Stream::Environment));
+    env.reset(episode_rng(
+        master_seed,
+        &name,
+        episode,
+        Stream::Environment,
+    ));
     let mut prng = episode_rng(master_seed, &name, episode, Stream::Policy);
     policy.reset(&mut prng);
     let mut reward = 0.0;
     let mut steps = 0;
     loop {
         let action = policy.act(env.observation(), &mut prng);
-        // Policies return finite actions; experts clamp theirs to the bounds.
-        let out = env.step(action).expect("a policy produced a NaN action");
-        on_step(env, &action, &out);
+        let out = env.step(action)?;
+        on_step(StepRecord {
+            observation: env.previous_observation(),
+            outcome: &out,
+            env,
+        });
         reward += out.reward;
         steps += 1;
         if out.terminated || out.truncated {
             let i = out.info;
-            return EpisodeSummary {
+            return Ok(EpisodeSummary {
                 episode,
                 setting: i.setting,
                 reward,
@@ -64,24 +87,29 @@ pub fn run_episode<P: Policy + ?Sized>(
                 destination: i.destination,
                 off_map: i.off_map,
                 truncated: out.truncated,
-            };
+            });
         }
     }
 }
 
-/// Runs episodes `0..n` in parallel; the result is the same for any thread count.
+/// Episodes that share one environment and policy object in [`run_episodes`] (policies with
+/// memory across episodes, if any, see the same history wherever the group runs).
+pub const EPISODES_PER_GROUP: u64 = 64;
+
+/// Runs episodes `0..n` in parallel (in groups of [`EPISODES_PER_GROUP`] sharing an environment and a policy
+/// object); the result is the same for any thread count.
 pub fn run_episodes<P, F>(
     scenario: &Arc<Scenario>,
     make_policy: F,
     choice: SettingChoice,
     master_seed: u64,
     n: u64,
-) -> Vec<EpisodeSummary>
+) -> Result<Vec<EpisodeSummary>, EnvError>
 where
     P: Policy,
     F: Fn() -> P + Sync,
 {
-    let chunk = 64u64;
+    let chunk = EPISODES_PER_GROUP;
     let chunks: Vec<u64> = (0..n.div_ceil(chunk)).collect();
     chunks
         .par_iter()
@@ -90,7 +118,7 @@ where
             let mut policy = make_policy();
             let end = ((c + 1) * chunk).min(n);
             (c * chunk..end)
-                .map(|e| run_episode(&mut env, &mut policy, master_seed, e, |_, _, _| {}))
+                .map(|e| run_episode(&mut env, &mut policy, master_seed, e, |_| {}))
                 .collect::<Vec<_>>()
         })
         .collect()
@@ -123,16 +151,29 @@ impl Metrics {
         let n = episodes.len();
         let mean = |xs: &mut dyn Iterator<Item = f64>| {
             let (s, k) = xs.fold((0.0, 0usize), |(s, k), x| (s + x, k + 1));
-            if k == 0 { f64::NAN } else { s / k as f64 }
+            if k == 0 {
+                f64::NAN
+            } else {
+                s / k as f64
+            }
         };
         let reward_mean = mean(&mut episodes.iter().map(|e| e.reward));
         let var = if n > 1 {
-            episodes.iter().map(|e| (e.reward - reward_mean).powi(2)).sum::<f64>() / (n - 1) as f64
+            episodes
+                .iter()
+                .map(|e| (e.reward - reward_mean).powi(2))
+                .sum::<f64>()
+                / (n - 1) as f64
         } else {
             0.0
         };
         let rate = |s: Setting| {
-            mean(&mut episodes.iter().filter(|e| e.setting == s).map(|e| e.collision as u8 as f64))
+            mean(
+                &mut episodes
+                    .iter()
+                    .filter(|e| e.setting == s)
+                    .map(|e| e.collision as u8 as f64),
+            )
         };
         Self {
             episodes: n,
@@ -140,8 +181,13 @@ impl Metrics {
             reward_ci95: 1.96 * (var / n.max(1) as f64).sqrt(),
             collision_rate: rate(Setting::Difficult),
             success_rate: mean(&mut episodes.iter().map(|e| e.destination as u8 as f64)),
-            completion_time_mean: mean(&mut episodes.iter().filter(|e| e.destination).map(|e| e.time)),
-            difficult_episodes: episodes.iter().filter(|e| e.setting == Setting::Difficult).count(),
+            completion_time_mean: mean(
+                &mut episodes.iter().filter(|e| e.destination).map(|e| e.time),
+            ),
+            difficult_episodes: episodes
+                .iter()
+                .filter(|e| e.setting == Setting::Difficult)
+                .count(),
             easy_collision_rate: rate(Setting::Easy),
         }
     }

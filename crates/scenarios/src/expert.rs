@@ -127,10 +127,14 @@ impl Expert {
                     let normal = tangent.perp() * (1.0 / tangent.norm().max(1e-9));
                     // Sideways speed from the (noise-free) heading, so that a car holding its
                     // lane does not look as if it were swerving.
-                    let towards = -(Point::from_angle(a.heading).dot(normal)) * a.speed * lateral.signum();
+                    let towards =
+                        -(Point::from_angle(a.heading).dot(normal)) * a.speed * lateral.signum();
                     let half = ctx.spec.lane_half_width.map_or(0.0, |h| h.get());
                     (towards > 0.1 && s_ado > s - CAR_LENGTH).then(|| {
-                        (s_ado - s + CAR_LENGTH, (lateral.abs() - half).max(0.0) / towards)
+                        (
+                            s_ado - s + CAR_LENGTH,
+                            (lateral.abs() - half).max(0.0) / towards,
+                        )
                     })
                 }
                 None => ctx
@@ -256,7 +260,11 @@ impl Policy for Expert {
     fn act(&mut self, obs: &Observation, rng: &mut Rng) -> Control {
         let ctx = Arc::clone(&self.ctx);
         let seen = obs.vehicles[ctx.watch];
-        self.seen_for = if seen.is_some() { self.seen_for + ctx.dt } else { 0.0 };
+        self.seen_for = if seen.is_some() {
+            self.seen_for + ctx.dt
+        } else {
+            0.0
+        };
         let watched = seen.filter(|_| self.seen_for >= self.reaction);
         let mut u = match ctx.spec.kind {
             ExpertKind::Crossing => self.crossing(obs, watched, rng),
@@ -273,7 +281,11 @@ impl Policy for Expert {
             (Some(alt), true) => alt,
             _ => &ctx.route,
         };
-        let s = if self.merging { route.project(obs.ego.position).0 } else { obs.ego_progress };
+        let s = if self.merging {
+            route.project(obs.ego.position).0
+        } else {
+            obs.ego_progress
+        };
         let target = route.point_at(s + ctx.spec.lookahead.get());
         let axis = Point::from_angle(obs.ego.heading);
         let steer = pure_pursuit(obs.ego.position, axis, target, ctx.wheelbase);
@@ -345,12 +357,19 @@ impl<P: Policy> Policy for ModeSwitcher<P> {
     }
 
     fn act(&mut self, obs: &Observation, rng: &mut Rng) -> Control {
-        if self.step % self.decision_steps == 0 {
+        if self.step.is_multiple_of(self.decision_steps) {
             self.current = match self.rule {
-                SwitchRule::Random => {
-                    (uniform(rng, Interval::new(0.0, self.modes.len() as f64)) as usize).min(self.modes.len() - 1)
-                }
-                SwitchRule::Zone { zone, near, faster_than, watch, inside, outside } => {
+                SwitchRule::Random => (uniform(rng, Interval::new(0.0, self.modes.len() as f64))
+                    as usize)
+                    .min(self.modes.len() - 1),
+                SwitchRule::Zone {
+                    zone,
+                    near,
+                    faster_than,
+                    watch,
+                    inside,
+                    outside,
+                } => {
                     let in_zone = zone.is_none_or(|z| z.contains(obs.ego_progress));
                     let close = near.is_none_or(|r| {
                         obs.vehicles[watch].is_some_and(|a| {
@@ -358,7 +377,8 @@ impl<P: Policy> Policy for ModeSwitcher<P> {
                             rel.norm() < r && rel.dot(Point::from_angle(obs.ego.heading)) > 0.0
                         })
                     });
-                    let fast = faster_than.is_none_or(|f| obs.vehicles[watch].is_some_and(|a| a.speed > f));
+                    let fast = faster_than
+                        .is_none_or(|f| obs.vehicles[watch].is_some_and(|a| a.speed > f));
                     if in_zone && close && fast {
                         inside
                     } else {

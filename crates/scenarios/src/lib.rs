@@ -22,7 +22,9 @@ pub mod spec;
 pub mod vec_env;
 
 pub use env::{Env, EnvError, Setting, SettingChoice, StepInfo, StepOutcome};
-pub use episode::{run_episode, run_episodes, EpisodeSummary, Metrics};
+pub use episode::{
+    run_episode, run_episodes, EpisodeSummary, Metrics, StepRecord, EPISODES_PER_GROUP,
+};
 pub use expert::{Expert, ModeSwitcher, SwitchRule};
 pub use observation::Observation;
 pub use policy::Policy;

@@ -62,18 +62,24 @@ impl Component {
             "heading" => Field::Heading,
             "visible" => Field::Visible,
             "progress" => Field::Progress,
-            _ => return Err(format!("observation component {name:?}: unknown field; {expected}")),
+            _ => {
+                return Err(format!(
+                    "observation component {name:?}: unknown field; {expected}"
+                ))
+            }
         };
         if who == "ego" {
             if field == Field::Visible {
-                return Err(format!("observation component {name:?}: the ego is always visible; {expected}"));
+                return Err(format!(
+                    "observation component {name:?}: the ego is always visible; {expected}"
+                ));
             }
             return Ok(Component::Ego(field));
         }
         match vehicles.iter().position(|v| *v == who) {
-            Some(_) if field == Field::Progress => {
-                Err(format!("observation component {name:?}: progress is an ego field; {expected}"))
-            }
+            Some(_) if field == Field::Progress => Err(format!(
+                "observation component {name:?}: progress is an ego field; {expected}"
+            )),
             Some(i) => Ok(Component::Vehicle(i, field)),
             None => Err(format!(
                 "observation component {name:?}: no vehicle named {who:?} (vehicles: {vehicles:?})"
@@ -147,26 +153,43 @@ mod tests {
     fn parses_components() {
         let v = ["ado", "truck"];
         assert_eq!(Component::parse("ego.y", &v), Ok(Component::Ego(Field::Y)));
-        assert_eq!(Component::parse("truck.visible", &v), Ok(Component::Vehicle(1, Field::Visible)));
+        assert_eq!(
+            Component::parse("truck.visible", &v),
+            Ok(Component::Vehicle(1, Field::Visible))
+        );
         assert_eq!(Component::parse("t", &v), Ok(Component::Time));
         assert!(Component::parse("ego.visible", &v).is_err());
         assert!(Component::parse("ado.progress", &v).is_err());
-        assert!(Component::parse("bus.x", &v).unwrap_err().contains("no vehicle named \"bus\""));
-        assert!(Component::parse("ado.z", &v).unwrap_err().contains("unknown field"));
+        assert!(Component::parse("bus.x", &v)
+            .unwrap_err()
+            .contains("no vehicle named \"bus\""));
+        assert!(Component::parse("ado.z", &v)
+            .unwrap_err()
+            .contains("unknown field"));
         assert!(Component::parse("adox", &v).is_err());
     }
 
     #[test]
     fn hidden_vehicles_are_masked_and_flagged() {
-        let layout = [Component::Vehicle(0, Field::Visible), Component::Vehicle(0, Field::X), Component::Ego(Field::Y)];
+        let layout = [
+            Component::Vehicle(0, Field::Visible),
+            Component::Vehicle(0, Field::X),
+            Component::Ego(Field::Y),
+        ];
         let mut o = Observation {
             vehicles: vec![None],
-            ego: VehicleObs { position: Point::new(1.0, 2.0), ..Default::default() },
+            ego: VehicleObs {
+                position: Point::new(1.0, 2.0),
+                ..Default::default()
+            },
             ..Default::default()
         };
         o.fill_values(&layout);
         assert_eq!(o.values, vec![0.0, 0.0, 2.0]);
-        o.vehicles[0] = Some(VehicleObs { position: Point::new(7.0, 0.0), ..Default::default() });
+        o.vehicles[0] = Some(VehicleObs {
+            position: Point::new(7.0, 0.0),
+            ..Default::default()
+        });
         o.fill_values(&layout);
         assert_eq!(o.values, vec![1.0, 7.0, 2.0]);
     }

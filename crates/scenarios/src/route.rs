@@ -115,7 +115,11 @@ mod tests {
     use super::*;
 
     fn l_route() -> Route {
-        Route::new(vec![Point::new(0.0, 0.0), Point::new(0.0, 10.0), Point::new(10.0, 10.0)])
+        Route::new(vec![
+            Point::new(0.0, 0.0),
+            Point::new(0.0, 10.0),
+            Point::new(10.0, 10.0),
+        ])
     }
 
     #[test]
@@ -123,9 +127,15 @@ mod tests {
         let r = l_route();
         assert_eq!(r.length(), 20.0);
         let (s, lat) = r.project(Point::new(1.0, 5.0));
-        assert!((s - 5.0).abs() < 1e-12 && (lat + 1.0).abs() < 1e-12, "{s} {lat}");
+        assert!(
+            (s - 5.0).abs() < 1e-12 && (lat + 1.0).abs() < 1e-12,
+            "{s} {lat}"
+        );
         let (s, lat) = r.project(Point::new(5.0, 11.0));
-        assert!((s - 15.0).abs() < 1e-12 && (lat - 1.0).abs() < 1e-12, "{s} {lat}");
+        assert!(
+            (s - 15.0).abs() < 1e-12 && (lat - 1.0).abs() < 1e-12,
+            "{s} {lat}"
+        );
         assert_eq!(r.point_at(15.0), Point::new(5.0, 10.0));
         assert_eq!(r.point_at(25.0), Point::new(15.0, 10.0), "extrapolates");
     }
@@ -133,17 +143,41 @@ mod tests {
     #[test]
     fn ray_crossing_finds_the_first_ahead() {
         let r = l_route();
-        let hit = r.ray_crossing(Point::new(5.0, 20.0), Point::new(0.0, -1.0), 0.0).unwrap();
+        let hit = r
+            .ray_crossing(Point::new(5.0, 20.0), Point::new(0.0, -1.0), 0.0)
+            .unwrap();
         assert!((hit.0 - 15.0).abs() < 1e-12 && (hit.1 - 10.0).abs() < 1e-12);
-        assert!(r.ray_crossing(Point::new(5.0, 20.0), Point::new(0.0, 1.0), 0.0).is_none());
-        assert!(r.ray_crossing(Point::new(5.0, 20.0), Point::new(0.0, -1.0), 16.0).is_none());
+        assert!(r
+            .ray_crossing(Point::new(5.0, 20.0), Point::new(0.0, 1.0), 0.0)
+            .is_none());
+        assert!(r
+            .ray_crossing(Point::new(5.0, 20.0), Point::new(0.0, -1.0), 16.0)
+            .is_none());
     }
 
     #[test]
     fn pure_pursuit_turns_towards_the_target() {
-        let left = pure_pursuit(Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(5.0, 2.0), 4.0);
-        let right = pure_pursuit(Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(5.0, -2.0), 4.0);
+        let left = pure_pursuit(
+            Point::new(0.0, 0.0),
+            Point::new(1.0, 0.0),
+            Point::new(5.0, 2.0),
+            4.0,
+        );
+        let right = pure_pursuit(
+            Point::new(0.0, 0.0),
+            Point::new(1.0, 0.0),
+            Point::new(5.0, -2.0),
+            4.0,
+        );
         assert!(left > 0.0 && right < 0.0 && (left + right).abs() < 1e-12);
-        assert_eq!(pure_pursuit(Point::new(0.0, 0.0), Point::new(1.0, 0.0), Point::new(5.0, 0.0), 4.0), 0.0);
+        assert_eq!(
+            pure_pursuit(
+                Point::new(0.0, 0.0),
+                Point::new(1.0, 0.0),
+                Point::new(5.0, 0.0),
+                4.0
+            ),
+            0.0
+        );
     }
 }

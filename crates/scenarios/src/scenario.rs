@@ -2,8 +2,8 @@
 //! observation layout, the experts' context). The five built-ins are embedded in the binary.
 
 use crate::expert::{Expert, ExpertContext, ModeSwitcher, SwitchRule};
-use crate::policy::Policy;
 use crate::observation::Component;
+use crate::policy::Policy;
 use crate::route::Route;
 use crate::spec::{ScenarioSpec, SpecError};
 use nearmiss_sim::geometry::Point;
@@ -12,10 +12,22 @@ use std::sync::Arc;
 
 /// The built-in scenario files, by name.
 pub const BUILTIN: [(&str, &str); 5] = [
-    ("cross-traffic", include_str!("../../../scenarios/cross-traffic.toml")),
-    ("halting-car", include_str!("../../../scenarios/halting-car.toml")),
-    ("wrong-direction", include_str!("../../../scenarios/wrong-direction.toml")),
-    ("unprotected-turn", include_str!("../../../scenarios/unprotected-turn.toml")),
+    (
+        "cross-traffic",
+        include_str!("../../../scenarios/cross-traffic.toml"),
+    ),
+    (
+        "halting-car",
+        include_str!("../../../scenarios/halting-car.toml"),
+    ),
+    (
+        "wrong-direction",
+        include_str!("../../../scenarios/wrong-direction.toml"),
+    ),
+    (
+        "unprotected-turn",
+        include_str!("../../../scenarios/unprotected-turn.toml"),
+    ),
     ("merge", include_str!("../../../scenarios/merge.toml")),
 ];
 
@@ -36,7 +48,9 @@ pub struct Scenario {
 }
 
 fn points(p: &[[crate::spec::Finite; 2]]) -> Vec<Point> {
-    p.iter().map(|q| Point::new(q[0].get(), q[1].get())).collect()
+    p.iter()
+        .map(|q| Point::new(q[0].get(), q[1].get()))
+        .collect()
 }
 
 impl Scenario {
@@ -143,7 +157,11 @@ impl Scenario {
     pub fn named_policy(&self, name: &str) -> Option<Box<dyn Policy>> {
         let steps = self.spec.decision_steps;
         match name {
-            "random-mode" => Some(Box::new(ModeSwitcher::new(self.experts(), SwitchRule::Random, steps))),
+            "random-mode" => Some(Box::new(ModeSwitcher::new(
+                self.experts(),
+                SwitchRule::Random,
+                steps,
+            ))),
             "hand-switch" => {
                 let h = &self.spec.hand_switch;
                 let rule = SwitchRule::Zone {
@@ -156,7 +174,10 @@ impl Scenario {
                 };
                 Some(Box::new(ModeSwitcher::new(self.experts(), rule, steps)))
             }
-            _ => self.spec.mode_index(name).map(|i| Box::new(self.expert(i)) as Box<dyn Policy>),
+            _ => self
+                .spec
+                .mode_index(name)
+                .map(|i| Box::new(self.expert(i)) as Box<dyn Policy>),
         }
     }
 
@@ -181,7 +202,9 @@ mod tests {
     #[test]
     fn builtins_load() {
         for (name, _) in BUILTIN {
-            let s = Scenario::builtin(name).unwrap().unwrap_or_else(|e| panic!("{e}"));
+            let s = Scenario::builtin(name)
+                .unwrap()
+                .unwrap_or_else(|e| panic!("{e}"));
             assert_eq!(s.name(), name);
             assert!(s.mode_count() >= 2);
         }

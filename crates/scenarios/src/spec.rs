@@ -523,9 +523,14 @@ macro_rules! checked_float {
     };
 }
 
-checked_float!(Finite, "A finite number.", "a finite number", |v| v.is_finite());
-checked_float!(Positive, "A finite number > 0.", "a finite number > 0", |v| v.is_finite()
-    && v > 0.0);
+checked_float!(Finite, "A finite number.", "a finite number", |v| v
+    .is_finite());
+checked_float!(
+    Positive,
+    "A finite number > 0.",
+    "a finite number > 0",
+    |v| v.is_finite() && v > 0.0
+);
 checked_float!(
     NonNegative,
     "A finite number ≥ 0.",
@@ -664,7 +669,13 @@ impl ScenarioSpec {
     fn validate(&self) -> Result<(), (Option<String>, String)> {
         let err = |needle: &str, msg: String| Err((Some(needle.to_string()), msg));
         if self.modes.len() < 2 {
-            return err("[[modes]]", format!("expected at least two [[modes]], found {}", self.modes.len()));
+            return err(
+                "[[modes]]",
+                format!(
+                    "expected at least two [[modes]], found {}",
+                    self.modes.len()
+                ),
+            );
         }
         for (i, m) in self.modes.iter().enumerate() {
             if self.modes[..i].iter().any(|o| o.name == m.name) {
@@ -676,7 +687,10 @@ impl ScenarioSpec {
         }
         if let Some(alt) = &self.ego.alternative_route {
             if alt.len() < 2 {
-                return err("alternative_route", "expected at least two waypoints".into());
+                return err(
+                    "alternative_route",
+                    "expected at least two waypoints".into(),
+                );
             }
         }
         let names: Vec<&str> = self.vehicles.iter().map(|v| v.name.as_str()).collect();
@@ -693,7 +707,10 @@ impl ScenarioSpec {
         if !names.contains(&self.expert.watch.as_str()) {
             return err(
                 &self.expert.watch,
-                format!("expert.watch: no vehicle named {:?} (vehicles: {names:?})", self.expert.watch),
+                format!(
+                    "expert.watch: no vehicle named {:?} (vehicles: {names:?})",
+                    self.expert.watch
+                ),
             );
         }
         if let Some(front) = &self.expert.front {
@@ -702,23 +719,43 @@ impl ScenarioSpec {
             }
         }
         if self.expert.kind == ExpertKind::Merge && self.ego.alternative_route.is_none() {
-            return err("kind", "a merge expert needs ego.alternative_route (the target lane)".into());
+            return err(
+                "kind",
+                "a merge expert needs ego.alternative_route (the target lane)".into(),
+            );
         }
         if self.expert.kind == ExpertKind::Following {
             for m in &self.modes {
                 if m.safe_distance.is_none() && m.headway.is_none() {
-                    return err(&m.name, format!("mode {:?}: a following expert needs safe_distance or headway", m.name));
+                    return err(
+                        &m.name,
+                        format!(
+                            "mode {:?}: a following expert needs safe_distance or headway",
+                            m.name
+                        ),
+                    );
                 }
             }
         }
         let d = self.ego.destination;
         if d.min[0].0 > d.max[0].0 || d.min[1].0 > d.max[1].0 {
-            return err("destination", "destination: expected min ≤ max in both coordinates".into());
+            return err(
+                "destination",
+                "destination: expected min ≤ max in both coordinates".into(),
+            );
         }
         for s in &self.statics {
-            if let StaticSpec::RingBuilding { inner_radius, outer_radius, .. } = s {
+            if let StaticSpec::RingBuilding {
+                inner_radius,
+                outer_radius,
+                ..
+            } = s
+            {
                 if inner_radius.0 >= outer_radius.0 {
-                    return err("inner_radius", "ring-building: expected inner_radius < outer_radius".into());
+                    return err(
+                        "inner_radius",
+                        "ring-building: expected inner_radius < outer_radius".into(),
+                    );
                 }
             }
         }
@@ -728,7 +765,10 @@ impl ScenarioSpec {
             }
         }
         if self.decision_steps == 0 {
-            return err("decision_steps", "decision_steps: expected an integer ≥ 1".into());
+            return err(
+                "decision_steps",
+                "decision_steps: expected an integer ≥ 1".into(),
+            );
         }
         Ok(())
     }

@@ -80,8 +80,15 @@ impl VecEnv {
 
     /// Steps copy `i` with `actions[i]`; finished copies reset themselves.
     pub fn step(&mut self, actions: &[Control]) -> Result<&[f32], EnvError> {
-        assert_eq!(actions.len(), self.slots.len(), "one action per environment");
-        if let Some(a) = actions.iter().find(|a| a.steering.is_nan() || a.acceleration.is_nan()) {
+        assert_eq!(
+            actions.len(),
+            self.slots.len(),
+            "one action per environment"
+        );
+        if let Some(a) = actions
+            .iter()
+            .find(|a| a.steering.is_nan() || a.acceleration.is_nan())
+        {
             return Err(EnvError::NanAction {
                 steering: a.steering,
                 acceleration: a.acceleration,
@@ -128,7 +135,10 @@ impl VecEnv {
 
     /// The last step's info of copy `i`.
     pub fn info(&self, i: usize) -> &StepInfo {
-        self.slots[i].outcome.as_ref().map_or(self.slots[i].env.info(), |o| &o.info)
+        self.slots[i]
+            .outcome
+            .as_ref()
+            .map_or(self.slots[i].env.info(), |o| &o.info)
     }
 
     /// If copy `i`'s last step ended an episode, its final observation.
@@ -149,7 +159,12 @@ impl VecEnv {
 
 fn start_episode(env: &mut Env, master_seed: u64, episode: u64) {
     let name = env.scenario().name().to_string();
-    env.reset(episode_rng(master_seed, &name, episode, Stream::Environment));
+    env.reset(episode_rng(
+        master_seed,
+        &name,
+        episode,
+        Stream::Environment,
+    ));
 }
 
 #[cfg(test)]
@@ -161,7 +176,10 @@ mod tests {
 
     /// Drives every copy with the aggressive expert for `steps` steps; returns all observations.
     fn rollout(threads: usize, steps: usize) -> Vec<f32> {
-        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
         pool.install(|| {
             let s = Arc::new(Scenario::builtin("cross-traffic").unwrap().unwrap());
             let mut v = VecEnv::new(Arc::clone(&s), SettingChoice::Mixed, 16);
@@ -191,7 +209,10 @@ mod tests {
         let one = rollout(1, 400);
         let two = rollout(2, 400);
         assert_eq!(one.len(), two.len());
-        assert!(one.iter().zip(&two).all(|(a, b)| a.to_bits() == b.to_bits()));
+        assert!(one
+            .iter()
+            .zip(&two)
+            .all(|(a, b)| a.to_bits() == b.to_bits()));
     }
 
     #[test]

@@ -3,7 +3,12 @@
 use nearmiss_scenarios::{Scenario, BUILTIN};
 
 fn halting() -> String {
-    BUILTIN.iter().find(|(n, _)| *n == "halting-car").unwrap().1.to_string()
+    BUILTIN
+        .iter()
+        .find(|(n, _)| *n == "halting-car")
+        .unwrap()
+        .1
+        .to_string()
 }
 
 /// Replaces the first line containing `needle` with `with`; returns the text and its line.
@@ -27,7 +32,9 @@ fn edit(needle: &str, with: &str) -> (String, usize) {
 }
 
 fn error_of(src: &str) -> String {
-    Scenario::from_source(src, "my.toml").unwrap_err().to_string()
+    Scenario::from_source(src, "my.toml")
+        .unwrap_err()
+        .to_string()
 }
 
 #[test]
@@ -56,7 +63,10 @@ fn reversed_interval_is_refused() {
 
 #[test]
 fn unknown_policy_kind_lists_the_kinds() {
-    let (src, line) = edit("policy = { kind = \"halting\"", "policy = { kind = \"teleport\" }");
+    let (src, line) = edit(
+        "policy = { kind = \"halting\"",
+        "policy = { kind = \"teleport\" }",
+    );
     let e = error_of(&src);
     assert!(e.starts_with(&format!("my.toml:{line}:")), "{e}");
     assert!(e.contains("teleport") && e.contains("time-match"), "{e}");
@@ -91,8 +101,13 @@ fn missing_required_key_and_bad_syntax() {
 
 #[test]
 fn missing_file_is_a_clear_error() {
-    let e = Scenario::load("/no/such/file.toml").unwrap_err().to_string();
-    assert!(e.contains("/no/such/file.toml") && e.contains("built-ins"), "{e}");
+    let e = Scenario::load("/no/such/file.toml")
+        .unwrap_err()
+        .to_string();
+    assert!(
+        e.contains("/no/such/file.toml") && e.contains("built-ins"),
+        "{e}"
+    );
 }
 
 #[test]

@@ -209,8 +209,15 @@ impl World {
 
     /// True when the segment `from`–`to` meets no view-blocking entity other than `skip_a` and
     /// `skip_b`.
-    pub fn line_of_sight(&self, from: Point, to: Point, skip_a: EntityId, skip_b: EntityId) -> bool {
-        self.first_blocker(&Segment::new(from, to), skip_a, skip_b).is_none()
+    pub fn line_of_sight(
+        &self,
+        from: Point,
+        to: Point,
+        skip_a: EntityId,
+        skip_b: EntityId,
+    ) -> bool {
+        self.first_blocker(&Segment::new(from, to), skip_a, skip_b)
+            .is_none()
     }
 }
 

@@ -2,12 +2,12 @@
 
 use anyhow::Result;
 use nearmiss_scenarios::{run_episode, Env, Scenario, SettingChoice};
-use std::sync::Arc;
 use nearmiss_sim::bench::BenchWorld;
 use nearmiss_sim::geometry::{parry_bridge, Shape};
 use rayon::prelude::*;
 use serde_json::json;
 use std::hint::black_box;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// What to measure.
@@ -148,7 +148,8 @@ fn drive(scenario: &Arc<Scenario>, mode: usize, first_episode: u64, steps: u64) 
     let mut done = 0u64;
     let mut episode = first_episode;
     while done < steps {
-        let s = run_episode(&mut env, &mut policy, 0, episode, |_, _, _| {});
+        let s =
+            run_episode(&mut env, &mut policy, 0, episode, |_| {}).expect("finite expert actions");
         done += s.steps as u64;
         episode += 1;
     }
@@ -190,7 +191,11 @@ fn env(args: EnvArgs) -> Result<()> {
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
-        println!("nearmiss bench env — {} with the {} expert, {steps} steps, {threads} threads", scenario.name(), args.mode);
+        println!(
+            "nearmiss bench env — {} with the {} expert, {steps} steps, {threads} threads",
+            scenario.name(),
+            args.mode
+        );
         println!("  one env, one thread   {:>12.0} steps/s", one);
         println!("  all threads           {:>12.0} steps/s", all);
     }

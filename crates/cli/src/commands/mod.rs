@@ -1,6 +1,8 @@
 //! One module per subcommand.
 
 pub mod bench;
+pub mod collect;
 pub mod render;
 pub mod replay;
 pub mod run;
+pub mod scenarios;

@@ -51,7 +51,11 @@ enum Format {
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
-    let ext = args.out.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+    let ext = args
+        .out
+        .extension()
+        .and_then(|e| e.to_str())
+        .map(str::to_ascii_lowercase);
     let format = match ext.as_deref() {
         Some("png") => Format::Png,
         Some("svg") => Format::Svg,
@@ -68,8 +72,15 @@ pub fn run(args: Args) -> Result<()> {
         pixels_per_metre: args.ppm,
         ..RenderOptions::default()
     };
-    let mut gif = matches!(format, Format::Gif)
-        .then(|| GifRecorder::new(RenderOptions { antialias: false, ..opts }, 10));
+    let mut gif = matches!(format, Format::Gif).then(|| {
+        GifRecorder::new(
+            RenderOptions {
+                antialias: false,
+                ..opts
+            },
+            10,
+        )
+    });
     let mut frame = |w: &World| -> Result<()> {
         if let Some(g) = gif.as_mut() {
             g.push(w).map_err(user_error)?;
@@ -88,7 +99,10 @@ pub fn run(args: Args) -> Result<()> {
         }
         Some(name) => {
             let scenario = load_scenario(name)?;
-            let policy_name = args.policy.clone().unwrap_or_else(|| scenario.spec.modes[0].name.clone());
+            let policy_name = args
+                .policy
+                .clone()
+                .unwrap_or_else(|| scenario.spec.modes[0].name.clone());
             let Some(mut policy) = scenario.named_policy(&policy_name) else {
                 user_bail!(
                     "unknown policy {policy_name:?}; expected one of: {}",
@@ -96,7 +110,12 @@ pub fn run(args: Args) -> Result<()> {
                 );
             };
             let mut env = Env::new(Arc::clone(&scenario), SettingChoice::from(args.setting));
-            env.reset(episode_rng(args.seed, scenario.name(), 0, Stream::Environment));
+            env.reset(episode_rng(
+                args.seed,
+                scenario.name(),
+                0,
+                Stream::Environment,
+            ));
             let mut prng = episode_rng(args.seed, scenario.name(), 0, Stream::Policy);
             policy.reset(&mut prng);
             frame(env.world())?;

@@ -10,7 +10,9 @@ use std::sync::Arc;
 
 /// Flags of `nearmiss run`.
 #[derive(clap::Args)]
-#[command(after_help = "Examples:\n  nearmiss run --scenario halting-car --policy aggressive --episodes 1000\n  nearmiss run --scenario merge --policy random-mode --setting difficult --json\n  nearmiss run --scenario cross-traffic --policy timid --episodes 1 --render ep.gif")]
+#[command(
+    after_help = "Examples:\n  nearmiss run --scenario halting-car --policy aggressive --episodes 1000\n  nearmiss run --scenario merge --policy random-mode --setting difficult --json\n  nearmiss run --scenario cross-traffic --policy timid --episodes 1 --render ep.gif"
+)]
 pub struct Args {
     /// A built-in scenario name or a scenario file.
     #[arg(long)]
@@ -80,19 +82,26 @@ pub fn run(args: Args) -> Result<()> {
     let choice = SettingChoice::from(args.setting);
     let make = || scenario.named_policy(&args.policy).expect("checked above");
     let start = std::time::Instant::now();
-    let episodes = run_episodes(&scenario, make, choice, args.seed, args.episodes);
+    let episodes = run_episodes(&scenario, make, choice, args.seed, args.episodes)?;
     let wall = start.elapsed().as_secs_f64();
     let m = Metrics::of(&episodes);
     if let Some(path) = &args.render {
         let mut env = Env::new(Arc::clone(&scenario), choice);
         let mut policy = make();
-        let mut gif = GifRecorder::new(RenderOptions { pixels_per_metre: 5.0, antialias: false, ..Default::default() }, 10);
+        let mut gif = GifRecorder::new(
+            RenderOptions {
+                pixels_per_metre: 5.0,
+                antialias: false,
+                ..Default::default()
+            },
+            10,
+        );
         let mut err = None;
-        run_episode(&mut env, &mut policy, args.seed, 0, |env, _, _| {
+        run_episode(&mut env, &mut policy, args.seed, 0, |rec| {
             if err.is_none() {
-                err = gif.push(env.world()).err();
+                err = gif.push(rec.env.world()).err();
             }
-        });
+        })?;
         if let Some(e) = err {
             anyhow::bail!("rendering failed: {e}");
         }
@@ -108,11 +117,26 @@ pub fn run(args: Args) -> Result<()> {
         v["steps"] = steps.into();
         println!("{}", serde_json::to_string(&v)?);
     } else {
-        println!("{} · {} · {} episodes · seed {}", scenario.name(), args.policy, m.episodes, args.seed);
-        println!("  reward            {:>9.3} ± {:.3} (95 % CI)", m.reward_mean, m.reward_ci95);
-        println!("  collision rate    {:>9.3}  over {} difficult episodes", m.collision_rate, m.difficult_episodes);
+        println!(
+            "{} · {} · {} episodes · seed {}",
+            scenario.name(),
+            args.policy,
+            m.episodes,
+            args.seed
+        );
+        println!(
+            "  reward            {:>9.3} ± {:.3} (95 % CI)",
+            m.reward_mean, m.reward_ci95
+        );
+        println!(
+            "  collision rate    {:>9.3}  over {} difficult episodes",
+            m.collision_rate, m.difficult_episodes
+        );
         println!("  success rate      {:>9.3}", m.success_rate);
-        println!("  completion time   {:>9.2} s (episodes that arrived)", m.completion_time_mean);
+        println!(
+            "  completion time   {:>9.2} s (episodes that arrived)",
+            m.completion_time_mean
+        );
         println!("  ({steps} steps in {wall:.2} s)");
     }
     Ok(())

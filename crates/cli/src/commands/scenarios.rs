@@ -57,7 +57,12 @@ pub fn run(args: Args) -> Result<()> {
             print!("{}", s.source);
             Ok(())
         }
-        Some(Sub::Check { names, episodes, seed, json }) => {
+        Some(Sub::Check {
+            names,
+            episodes,
+            seed,
+            json,
+        }) => {
             let names: Vec<String> = if names.is_empty() {
                 BUILTIN.iter().map(|(n, _)| n.to_string()).collect()
             } else {
@@ -86,7 +91,10 @@ pub fn run(args: Args) -> Result<()> {
 }
 
 fn print_report(r: &check::Report) {
-    println!("## {} ({} episodes per policy and setting, seed {})\n", r.scenario, r.episodes, r.seed);
+    println!(
+        "## {} ({} episodes per policy and setting, seed {})\n",
+        r.scenario, r.episodes, r.seed
+    );
     println!("| policy | collision rate (difficult) | completion time, difficult (s) | completion time, easy (s) | success (mixed) | reward (mixed) |");
     println!("|---|---|---|---|---|---|");
     for row in &r.rows {
@@ -103,7 +111,12 @@ fn print_report(r: &check::Report) {
     }
     println!();
     for c in &r.criteria {
-        println!("- [{}] {}: {}", if c.passed { "x" } else { " " }, c.name, c.detail);
+        println!(
+            "- [{}] {}: {}",
+            if c.passed { "x" } else { " " },
+            c.name,
+            c.detail
+        );
     }
     println!();
 }

@@ -1,0 +1,116 @@
+//! `nearmiss collect`: expert demonstrations of one mode, streamed to Parquet.
+
+use crate::commands::run::{load_scenario, SettingArg};
+use crate::error::UserError;
+use crate::user_bail;
+use anyhow::Result;
+use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
+use nearmiss_demos::{collect, mode_index, CollectConfig, DemosError};
+use nearmiss_scenarios::SettingChoice;
+use std::io::IsTerminal;
+use std::path::PathBuf;
+
+/// Flags of `nearmiss collect`.
+#[derive(clap::Args)]
+#[command(
+    after_help = "Writes one row per low-level step (episode, step, t, setting, every observation component \
+as a named column, steer, accel, mode, mode_index, reward, terminated, truncated, collision, destination) \
+and a JSON sidecar FILE.parquet.json (scenario, seed, mode, observation layout, action bounds, versions). \
+Both are replaced atomically. Runs on all cores (RAYON_NUM_THREADS to limit); the file is the same \
+for any thread count.\n\nExamples:\n  nearmiss collect --scenario halting-car --mode aggressive --episodes 80000 --out data/aggressive.parquet\n  nearmiss collect --scenario merge --mode timid --episodes 1000 --setting difficult --out timid.parquet --seed 7"
+)]
+pub struct Args {
+    /// A built-in scenario name or a scenario file.
+    #[arg(long)]
+    pub scenario: String,
+    /// The demonstrating mode: one of the scenario's mode names (`aggressive`, `timid`, …).
+    #[arg(long)]
+    pub mode: String,
+    /// Number of episodes.
+    #[arg(long, default_value_t = 1000)]
+    pub episodes: u64,
+    /// The Parquet file to write (its sidecar is FILE.json next to it).
+    #[arg(long, value_name = "FILE.parquet")]
+    pub out: PathBuf,
+    /// Master seed; episode k's draws derive from (seed, scenario, k), as in `nearmiss run`.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Which settings to sample.
+    #[arg(long, value_enum, default_value = "mixed")]
+    pub setting: SettingArg,
+    /// No progress bar and no summary.
+    #[arg(long)]
+    pub quiet: bool,
+}
+
+/// Runs the command.
+pub fn run(args: Args) -> Result<()> {
+    let scenario = load_scenario(&args.scenario)?;
+    let mode = match mode_index(&scenario, &args.mode) {
+        Ok(m) => m,
+        Err(e @ DemosError::UnknownMode { .. }) => {
+            return Err(anyhow::Error::new(UserError(e.to_string())))
+        }
+        Err(e) => return Err(e.into()),
+    };
+    if args.episodes == 0 {
+        user_bail!("--episodes must be at least 1");
+    }
+    if let Some(dir) = args.out.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if !dir.is_dir() {
+            user_bail!(
+                "--out {}: the directory {} does not exist",
+                args.out.display(),
+                dir.display()
+            );
+        }
+    }
+    if args.out.is_dir() {
+        user_bail!(
+            "--out {} is a directory; give a file name such as {}/demos.parquet",
+            args.out.display(),
+            args.out.display()
+        );
+    }
+    let mut config = CollectConfig::new(mode, args.seed, args.episodes);
+    config.setting = SettingChoice::from(args.setting);
+
+    let bar = if args.quiet || !std::io::stderr().is_terminal() {
+        ProgressBar::hidden()
+    } else {
+        let bar = ProgressBar::with_draw_target(Some(args.episodes), ProgressDrawTarget::stderr());
+        bar.set_style(
+            ProgressStyle::with_template(
+                "collecting [{bar:30}] {pos}/{len} episodes · {elapsed} · eta {eta}",
+            )
+            .expect("a valid template")
+            .progress_chars("=> "),
+        );
+        bar
+    };
+    let start = std::time::Instant::now();
+    let result = collect(&scenario, &config, &args.out, &|n| bar.inc(n));
+    bar.finish_and_clear();
+    let summary = result?;
+    let secs = start.elapsed().as_secs_f64();
+    if !args.quiet {
+        let s = &summary.sidecar;
+        println!(
+            "wrote {} and {}",
+            summary.data_path.display(),
+            summary.sidecar_path.display()
+        );
+        println!(
+            "  {} · {} · seed {} · {} episodes · {} rows · {:.1} MB · {:.2} s · {:.0} episodes/s",
+            s.scenario.name,
+            s.mode,
+            s.seed,
+            s.episodes,
+            s.rows,
+            summary.bytes as f64 / 1e6,
+            secs,
+            s.episodes as f64 / secs.max(1e-9)
+        );
+    }
+    Ok(())
+}

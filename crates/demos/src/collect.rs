@@ -1,0 +1,570 @@
+//! Collecting expert demonstrations to Parquet.
+//!
+//! Episodes run in parallel on the current rayon pool, a chunk of
+//! [`CollectConfig::chunk_episodes`] episodes at a time. Within a chunk, groups of
+//! [`GROUP_EPISODES`] consecutive episodes share one environment and one policy object, exactly
+//! as [`nearmiss_scenarios::run_episodes`] groups them, so the episodes are the ones
+//! `nearmiss run` sees. A writer thread encodes the finished chunks, in episode order, one row
+//! group per chunk, while the next chunk is being simulated; at most three chunks are in memory
+//! at once whatever the number of episodes. Chunk and group boundaries depend only on the
+//! configuration, never on the thread count, so the file is byte-identical for any number of
+//! threads.
+//!
+//! The data file and its sidecar are written to temporary files next to their targets and
+//! renamed into place only when complete.
+
+use crate::atomic::TempFile;
+use crate::schema::{self, SETTINGS};
+use crate::sidecar::{self, ActionInfo, ObservationInfo, ScenarioInfo, Sidecar, METADATA_KEY};
+use crate::{DemosError, FORMAT, FORMAT_VERSION};
+use arrow_array::types::UInt8Type;
+use arrow_array::{
+    ArrayRef, BooleanArray, DictionaryArray, Float32Array, Float64Array, RecordBatch, StringArray,
+    UInt32Array, UInt64Array, UInt8Array,
+};
+use arrow_schema::{DataType, SchemaRef};
+use nearmiss_scenarios::{run_episode, Env, Policy, Scenario, Setting, SettingChoice};
+use parquet::arrow::ArrowWriter;
+use parquet::basic::{Compression, Encoding, ZstdLevel};
+use parquet::file::metadata::KeyValue;
+use parquet::file::properties::WriterProperties;
+use parquet::schema::types::ColumnPath;
+use rayon::prelude::*;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+use std::sync::mpsc::sync_channel;
+use std::sync::Arc;
+
+/// Episodes that share one environment and policy object, as in `run_episodes`.
+pub use nearmiss_scenarios::EPISODES_PER_GROUP as GROUP_EPISODES;
+
+/// What to collect.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CollectConfig {
+    /// Index of the demonstrating mode in the scenario's `modes` (see [`mode_index`]).
+    pub mode: usize,
+    /// How each episode's setting is chosen.
+    pub setting: SettingChoice,
+    /// Master seed.
+    pub seed: u64,
+    /// Number of episodes (ids `0..episodes`).
+    pub episodes: u64,
+    /// Episodes per chunk and row group; a positive multiple of [`GROUP_EPISODES`].
+    pub chunk_episodes: u64,
+    /// zstd level of the data pages (1 = fastest; 1..=22).
+    pub zstd_level: i32,
+}
+
+impl CollectConfig {
+    /// `episodes` episodes of mode `mode` with seed `seed`, mixed settings, default chunking
+    /// (1024 episodes) and compression (zstd level 1).
+    pub fn new(mode: usize, seed: u64, episodes: u64) -> Self {
+        Self {
+            mode,
+            setting: SettingChoice::Mixed,
+            seed,
+            episodes,
+            chunk_episodes: 1024,
+            zstd_level: 1,
+        }
+    }
+}
+
+/// What [`collect`] wrote.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CollectSummary {
+    /// The data file.
+    pub data_path: PathBuf,
+    /// Its sidecar.
+    pub sidecar_path: PathBuf,
+    /// Size of the data file, bytes.
+    pub bytes: u64,
+    /// The sidecar's content (episodes, rows, layout, …).
+    pub sidecar: Sidecar,
+}
+
+/// The index of the mode called `name`, or an error listing the scenario's modes.
+pub fn mode_index(scenario: &Scenario, name: &str) -> Result<usize, DemosError> {
+    scenario
+        .spec
+        .mode_index(name)
+        .ok_or_else(|| DemosError::UnknownMode {
+            scenario: scenario.name().to_string(),
+            mode: name.to_string(),
+            valid: scenario.spec.modes.iter().map(|m| m.name.clone()).collect(),
+        })
+}
+
+/// `mixed`, `difficult` or `easy`.
+pub fn setting_name(choice: SettingChoice) -> &'static str {
+    match choice {
+        SettingChoice::Mixed => "mixed",
+        SettingChoice::Difficult => "difficult",
+        SettingChoice::Easy => "easy",
+    }
+}
+
+/// The sidecar of a collection, with `rows` still 0.
+fn sidecar_for(scenario: &Scenario, config: &CollectConfig) -> Sidecar {
+    let spec = &scenario.spec;
+    let components: Vec<String> = scenario.component_names().to_vec();
+    let obs_columns: Vec<String> = components
+        .iter()
+        .map(|c| schema::observation_column(c))
+        .collect();
+    let b = spec.action;
+    Sidecar {
+        format: FORMAT.to_string(),
+        format_version: FORMAT_VERSION,
+        nearmiss_version: env!("CARGO_PKG_VERSION").to_string(),
+        scenario: ScenarioInfo {
+            name: scenario.name().to_string(),
+            origin: scenario.origin.clone(),
+            source_fnv1a64: format!("{:016x}", sidecar::fnv1a64(scenario.source.as_bytes())),
+            source: scenario.source.clone(),
+            dt: spec.dt.get(),
+            horizon: spec.horizon.get(),
+        },
+        seed: config.seed,
+        mode: spec.modes[config.mode].name.clone(),
+        mode_index: config.mode as u32,
+        modes: spec.modes.iter().map(|m| m.name.clone()).collect(),
+        setting: setting_name(config.setting).to_string(),
+        episodes: config.episodes,
+        rows: 0,
+        columns: schema::column_names(&obs_columns),
+        observation: ObservationInfo {
+            components,
+            columns: obs_columns,
+        },
+        action: ActionInfo {
+            names: schema::ACTION.iter().map(|s| s.to_string()).collect(),
+            low: vec![b.steering.lo, b.acceleration.lo],
+            high: vec![b.steering.hi, b.acceleration.hi],
+        },
+        chunk_episodes: config.chunk_episodes,
+        compression: format!("zstd({})", config.zstd_level),
+    }
+}
+
+/// Column buffers of a run of consecutive episodes.
+#[derive(Default)]
+struct Columns {
+    episode: Vec<u64>,
+    step: Vec<u32>,
+    t: Vec<f64>,
+    setting: Vec<u8>,
+    obs: Vec<Vec<f32>>,
+    steer: Vec<f32>,
+    accel: Vec<f32>,
+    mode_index: Vec<u8>,
+    reward: Vec<f32>,
+    terminated: Vec<bool>,
+    truncated: Vec<bool>,
+    collision: Vec<bool>,
+    destination: Vec<bool>,
+}
+
+impl Columns {
+    fn new(obs_dim: usize, capacity: usize) -> Self {
+        let c = capacity;
+        Self {
+            episode: Vec::with_capacity(c),
+            step: Vec::with_capacity(c),
+            t: Vec::with_capacity(c),
+            setting: Vec::with_capacity(c),
+            obs: (0..obs_dim).map(|_| Vec::with_capacity(c)).collect(),
+            steer: Vec::with_capacity(c),
+            accel: Vec::with_capacity(c),
+            mode_index: Vec::with_capacity(c),
+            reward: Vec::with_capacity(c),
+            terminated: Vec::with_capacity(c),
+            truncated: Vec::with_capacity(c),
+            collision: Vec::with_capacity(c),
+            destination: Vec::with_capacity(c),
+        }
+    }
+
+    fn rows(&self) -> usize {
+        self.episode.len()
+    }
+
+    fn into_batch(self, schema: &SchemaRef, settings: &ArrayRef, modes: &ArrayRef) -> RecordBatch {
+        let keys = UInt8Array::from(self.mode_index);
+        let mut cols: Vec<ArrayRef> = vec![
+            Arc::new(UInt64Array::from(self.episode)),
+            Arc::new(UInt32Array::from(self.step)),
+            Arc::new(Float64Array::from(self.t)),
+            Arc::new(DictionaryArray::<UInt8Type>::new(
+                UInt8Array::from(self.setting),
+                Arc::clone(settings),
+            )),
+        ];
+        cols.extend(
+            self.obs
+                .into_iter()
+                .map(|c| Arc::new(Float32Array::from(c)) as ArrayRef),
+        );
+        cols.extend([
+            Arc::new(Float32Array::from(self.steer)) as ArrayRef,
+            Arc::new(Float32Array::from(self.accel)),
+            Arc::new(DictionaryArray::<UInt8Type>::new(
+                keys.clone(),
+                Arc::clone(modes),
+            )),
+            Arc::new(keys),
+            Arc::new(Float32Array::from(self.reward)),
+            Arc::new(BooleanArray::from(self.terminated)),
+            Arc::new(BooleanArray::from(self.truncated)),
+            Arc::new(BooleanArray::from(self.collision)),
+            Arc::new(BooleanArray::from(self.destination)),
+        ]);
+        RecordBatch::try_new(Arc::clone(schema), cols).expect("columns match the schema")
+    }
+}
+
+/// Runs one episode with [`run_episode`] (so it is exactly the episode `nearmiss run` plays),
+/// appending a row per step to `cols`; returns the number of steps.
+fn record_episode<P: Policy>(
+    env: &mut Env,
+    policy: &mut P,
+    seed: u64,
+    episode: u64,
+    mode: u8,
+    cols: &mut Columns,
+) -> Result<u32, DemosError> {
+    let mut step = 0u32;
+    let summary = run_episode(env, policy, seed, episode, |rec| {
+        let (obs, out) = (rec.observation, rec.outcome);
+        cols.episode.push(episode);
+        cols.step.push(step);
+        cols.t.push(obs.t);
+        cols.setting.push(match out.info.setting {
+            Setting::Difficult => 0u8,
+            Setting::Easy => 1u8,
+        });
+        for (c, &v) in cols.obs.iter_mut().zip(&obs.values) {
+            c.push(v);
+        }
+        cols.steer.push(out.info.applied.steering as f32);
+        cols.accel.push(out.info.applied.acceleration as f32);
+        cols.mode_index.push(mode);
+        cols.reward.push(out.reward as f32);
+        cols.terminated.push(out.terminated);
+        cols.truncated.push(out.truncated);
+        cols.collision.push(out.info.collision);
+        cols.destination.push(out.info.destination);
+        step += 1;
+    })
+    .map_err(|source| DemosError::Env { episode, source })?;
+    Ok(summary.steps)
+}
+
+/// Episodes `first..end` (one group) with a fresh environment and expert.
+fn record_group(
+    scenario: &Arc<Scenario>,
+    config: &CollectConfig,
+    first: u64,
+    end: u64,
+    capacity: usize,
+) -> Result<Columns, DemosError> {
+    let mut env = Env::new(Arc::clone(scenario), config.setting);
+    let mut policy = scenario.expert(config.mode);
+    let mut cols = Columns::new(scenario.layout.len(), capacity);
+    for e in first..end {
+        record_episode(
+            &mut env,
+            &mut policy,
+            config.seed,
+            e,
+            config.mode as u8,
+            &mut cols,
+        )?;
+    }
+    Ok(cols)
+}
+
+fn writer_properties(schema: &SchemaRef, zstd_level: i32) -> Result<WriterProperties, DemosError> {
+    let level = ZstdLevel::try_new(zstd_level)
+        .map_err(|e| DemosError::InvalidOptions(format!("zstd level {zstd_level}: {e}")))?;
+    let mut b = WriterProperties::builder()
+        .set_compression(Compression::ZSTD(level))
+        .set_max_row_group_row_count(None);
+    for f in schema.fields() {
+        let path = ColumnPath::new(vec![f.name().clone()]);
+        b = match f.name().as_str() {
+            // Runs of equal values and unit steps: delta encoding stores them in a few bits.
+            "episode" | "step" => b
+                .set_column_dictionary_enabled(path.clone(), false)
+                .set_column_encoding(path, Encoding::DELTA_BINARY_PACKED),
+            // Continuous quantities: a dictionary of ~10⁵ distinct values per row group costs
+            // more than the values; byte-stream-split lets zstd find the slowly varying
+            // sign/exponent bytes (measured on Halting Car: 11 B/row instead of 21 B/row, and
+            // faster). Flags (`*.visible`) and rewards take few values: dictionary.
+            n if f.data_type() == &DataType::Float32
+                && !n.ends_with(".visible")
+                && n != "reward" =>
+            {
+                b.set_column_dictionary_enabled(path.clone(), false)
+                    .set_column_encoding(path, Encoding::BYTE_STREAM_SPLIT)
+            }
+            _ => b,
+        };
+    }
+    Ok(b.build())
+}
+
+/// Collects `config.episodes` episodes of `scenario` under the expert of mode `config.mode`
+/// into `out` (Parquet) and its sidecar ([`sidecar::sidecar_path`]), replacing both
+/// atomically. `progress` is called (from any thread) with the number of episodes just
+/// finished. Runs on the current rayon pool.
+pub fn collect(
+    scenario: &Arc<Scenario>,
+    config: &CollectConfig,
+    out: &Path,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<CollectSummary, DemosError> {
+    if config.mode >= scenario.mode_count() {
+        return Err(DemosError::InvalidOptions(format!(
+            "mode index {} but scenario {} has {} modes",
+            config.mode,
+            scenario.name(),
+            scenario.mode_count()
+        )));
+    }
+    if config.chunk_episodes == 0 || !config.chunk_episodes.is_multiple_of(GROUP_EPISODES) {
+        return Err(DemosError::InvalidOptions(format!(
+            "chunk_episodes must be a positive multiple of {GROUP_EPISODES}, got {}",
+            config.chunk_episodes
+        )));
+    }
+    let sidecar_target = sidecar::sidecar_path(out);
+    for p in [out, sidecar_target.as_path()] {
+        if p.is_dir() {
+            return Err(DemosError::InvalidOptions(format!(
+                "{} is a directory",
+                p.display()
+            )));
+        }
+    }
+    let mut sidecar = sidecar_for(scenario, config);
+    let schema = schema::arrow_schema(&sidecar.observation.columns);
+    let props = writer_properties(&schema, config.zstd_level)?;
+    let settings: ArrayRef = Arc::new(StringArray::from(SETTINGS.to_vec()));
+    let modes: ArrayRef = Arc::new(StringArray::from(sidecar.modes.clone()));
+
+    let (data_tmp, data_file) = TempFile::create_for(out)?;
+    let parquet_err = |source| DemosError::Parquet {
+        path: out.to_path_buf(),
+        source,
+    };
+    let io_err = |source| DemosError::Io {
+        path: out.to_path_buf(),
+        source,
+    };
+    let mut writer = ArrowWriter::try_new(
+        BufWriter::with_capacity(1 << 20, data_file),
+        Arc::clone(&schema),
+        Some(props),
+    )
+    .map_err(parquet_err)?;
+
+    // A rough capacity per group from the horizon, capped: avoids most reallocations.
+    let spec = &scenario.spec;
+    let max_steps = (spec.horizon.get() / spec.dt.get()).round().max(1.0) as usize;
+    let capacity = (GROUP_EPISODES as usize * max_steps / 2).min(1 << 16);
+
+    let n = config.episodes;
+    let chunks = n.div_ceil(config.chunk_episodes);
+    let (tx, rx) = sync_channel::<Vec<Columns>>(1);
+    let (simulated, written) = std::thread::scope(|s| {
+        let writer_thread = s.spawn(move || -> Result<(ArrowWriter<_>, u64), DemosError> {
+            let mut rows = 0u64;
+            for chunk in rx {
+                for cols in chunk {
+                    rows += cols.rows() as u64;
+                    let batch = cols.into_batch(&schema, &settings, &modes);
+                    writer.write(&batch).map_err(parquet_err)?;
+                }
+                writer.flush().map_err(parquet_err)?;
+            }
+            Ok((writer, rows))
+        });
+        let mut result = Ok(());
+        for c in 0..chunks {
+            let start = c * config.chunk_episodes;
+            let end = (start + config.chunk_episodes).min(n);
+            let groups: Vec<(u64, u64)> = (start..end)
+                .step_by(GROUP_EPISODES as usize)
+                .map(|g| (g, (g + GROUP_EPISODES).min(end)))
+                .collect();
+            let parts: Result<Vec<Columns>, DemosError> = groups
+                .par_iter()
+                .map(|&(a, b)| {
+                    let cols = record_group(scenario, config, a, b, capacity)?;
+                    progress(b - a);
+                    Ok(cols)
+                })
+                .collect();
+            match parts {
+                Ok(parts) => {
+                    if tx.send(parts).is_err() {
+                        break; // the writer failed; its error is reported below
+                    }
+                }
+                Err(e) => {
+                    result = Err(e);
+                    break;
+                }
+            }
+        }
+        drop(tx);
+        let written = writer_thread.join().expect("the writer thread panicked");
+        (result, written)
+    });
+    simulated?;
+    let (mut writer, rows) = written?;
+
+    sidecar.rows = rows;
+    let json = serde_json::to_string(&sidecar).expect("a sidecar serialises");
+    writer.append_key_value_metadata(KeyValue::new(METADATA_KEY.to_string(), json));
+    // Writes the last row group and the footer.
+    let buf = writer.into_inner().map_err(parquet_err)?;
+    let file = buf.into_inner().map_err(|e| io_err(e.into_error()))?;
+    file.sync_all().map_err(io_err)?;
+    let bytes = file.metadata().map_err(io_err)?.len();
+    drop(file);
+
+    let sidecar_path = sidecar_target;
+    let (side_tmp, mut side_file) = TempFile::create_for(&sidecar_path)?;
+    let side_io = |source| DemosError::Io {
+        path: sidecar_path.clone(),
+        source,
+    };
+    let mut pretty = serde_json::to_vec_pretty(&sidecar).expect("a sidecar serialises");
+    pretty.push(b'\n');
+    side_file.write_all(&pretty).map_err(side_io)?;
+    side_file.sync_all().map_err(side_io)?;
+    drop(side_file);
+    data_tmp.persist(out)?;
+    side_tmp.persist(&sidecar_path)?;
+    Ok(CollectSummary {
+        data_path: out.to_path_buf(),
+        sidecar_path,
+        bytes,
+        sidecar,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nearmiss_scenarios::rng::{episode_rng, Stream};
+    use nearmiss_scenarios::BUILTIN;
+
+    fn scenario(name: &str) -> Arc<Scenario> {
+        Arc::new(Scenario::builtin(name).unwrap().unwrap())
+    }
+
+    /// The recorded episodes are the ones `run_episode` runs: same length, same ending, and
+    /// each row's observation is the one the expert acted on.
+    #[test]
+    fn recorded_episodes_match_run_episode() {
+        for (name, _) in BUILTIN {
+            let s = scenario(name);
+            for mode in 0..s.mode_count() {
+                let config = CollectConfig {
+                    setting: SettingChoice::Mixed,
+                    ..CollectConfig::new(mode, 11, 40)
+                };
+                let cols = record_group(&s, &config, 0, 40, 0).unwrap();
+                let mut env = Env::new(Arc::clone(&s), config.setting);
+                let mut policy = s.expert(mode);
+                let mut row = 0usize;
+                for e in 0..40 {
+                    let mut actions = Vec::new();
+                    let summary = run_episode(&mut env, &mut policy, 11, e, |rec| {
+                        actions.push(rec.outcome.info.applied)
+                    })
+                    .unwrap();
+                    let rows: Vec<usize> = (row..row + summary.steps as usize).collect();
+                    assert!(
+                        rows.iter().all(|&r| cols.episode[r] == e),
+                        "{name}: episode {e} rows"
+                    );
+                    let last = *rows.last().unwrap();
+                    assert_eq!(cols.step[last] + 1, summary.steps, "{name} episode {e}");
+                    assert_eq!(cols.collision[last], summary.collision);
+                    assert_eq!(cols.destination[last], summary.destination);
+                    assert_eq!(cols.truncated[last], summary.truncated);
+                    assert!(rows[..rows.len() - 1]
+                        .iter()
+                        .all(|&r| !cols.terminated[r] && !cols.truncated[r]));
+                    let reward: f64 = rows.iter().map(|&r| cols.reward[r] as f64).sum();
+                    assert!((reward - summary.reward).abs() < 1e-3 * (1.0 + summary.reward.abs()));
+                    for (k, a) in actions.iter().enumerate() {
+                        assert_eq!(cols.accel[row + k], a.acceleration as f32);
+                    }
+                    row += summary.steps as usize;
+                }
+                assert_eq!(row, cols.rows());
+            }
+        }
+    }
+
+    #[test]
+    fn first_row_holds_the_reset_observation() {
+        let s = scenario("halting-car");
+        let config = CollectConfig::new(0, 5, 1);
+        let cols = record_group(&s, &config, 3, 4, 0).unwrap();
+        let mut env = Env::new(Arc::clone(&s), config.setting);
+        let obs = env
+            .reset(episode_rng(5, s.name(), 3, Stream::Environment))
+            .values
+            .clone();
+        let first: Vec<f32> = cols.obs.iter().map(|c| c[0]).collect();
+        assert_eq!(first, obs);
+        assert_eq!(cols.t[0], 0.0);
+        assert!((cols.t[1] - s.spec.dt.get()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn unknown_modes_list_the_valid_ones() {
+        let s = scenario("halting-car");
+        assert_eq!(mode_index(&s, "timid").unwrap(), 1);
+        let e = mode_index(&s, "reckless").unwrap_err().to_string();
+        assert!(
+            e.contains("reckless") && e.contains("aggressive, timid"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn bad_options_are_refused_before_writing() {
+        let s = scenario("halting-car");
+        let out = std::env::temp_dir().join(format!(
+            "nearmiss-demos-badopts-{}.parquet",
+            std::process::id()
+        ));
+        let bad = [
+            CollectConfig {
+                chunk_episodes: 100,
+                ..CollectConfig::new(0, 0, 10)
+            },
+            CollectConfig {
+                chunk_episodes: 0,
+                ..CollectConfig::new(0, 0, 10)
+            },
+            CollectConfig {
+                zstd_level: 99,
+                ..CollectConfig::new(0, 0, 10)
+            },
+            CollectConfig::new(7, 0, 10),
+        ];
+        for c in bad {
+            let e = collect(&s, &c, &out, &|_| {}).unwrap_err();
+            assert!(matches!(e, DemosError::InvalidOptions(_)), "{e}");
+            assert!(!out.exists());
+        }
+    }
+}

@@ -1,0 +1,27 @@
+//! # nearmiss-demos
+//!
+//! Expert demonstrations for conditional imitation: [`collect`] runs a scenario's expert of
+//! one mode for N episodes on all cores and streams one row per low-level step to a Parquet
+//! file (columns in [`schema`]), with a JSON [`sidecar`] next to it; [`read_demos`] loads a
+//! file back for the learner after checking it against its sidecar.
+//!
+//! pandas and polars read the files natively (`pd.read_parquet`, `pl.read_parquet`); the
+//! sidecar (`FILE.parquet.json`) says which scenario, seed, mode and observation layout the
+//! rows come from.
+
+mod atomic;
+pub mod collect;
+mod error;
+pub mod read;
+pub mod schema;
+pub mod sidecar;
+
+pub use collect::{collect, mode_index, CollectConfig, CollectSummary};
+pub use error::DemosError;
+pub use read::{read_demos, read_sidecar, Demos};
+pub use sidecar::{sidecar_path, Sidecar};
+
+/// The sidecar's `format`.
+pub const FORMAT: &str = "nearmiss-demos";
+/// The sidecar's `format_version`: bumped whenever the columns or the sidecar change.
+pub const FORMAT_VERSION: u32 = 1;

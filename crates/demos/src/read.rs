@@ -1,0 +1,295 @@
+//! Reading a demonstrations file back, checked against its sidecar.
+
+use crate::schema;
+use crate::sidecar::{sidecar_path, Sidecar, METADATA_KEY};
+use crate::{DemosError, FORMAT, FORMAT_VERSION};
+use arrow_array::cast::AsArray;
+use arrow_array::types::{Float32Type, UInt32Type, UInt64Type, UInt8Type};
+use arrow_array::Array;
+use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
+use parquet::arrow::ProjectionMask;
+use std::path::Path;
+
+/// Demonstrations in memory: one entry per row (low-level step), in file order.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Demos {
+    /// The sidecar (scenario, seed, mode, layout, …).
+    pub sidecar: Sidecar,
+    /// Episode id of every row.
+    pub episode: Vec<u64>,
+    /// Step index (within its episode) of every row.
+    pub step: Vec<u32>,
+    /// Observations, row-major: row r is `observations[r * obs_dim .. (r + 1) * obs_dim]`, in
+    /// the order of `sidecar.observation.components`.
+    pub observations: Vec<f32>,
+    /// Actions, row-major (steer, accel) per row.
+    pub actions: Vec<f32>,
+    /// Mode index of every row (into `sidecar.modes`).
+    pub mode_index: Vec<u8>,
+}
+
+impl Demos {
+    /// Number of rows.
+    pub fn rows(&self) -> usize {
+        self.episode.len()
+    }
+
+    /// Observation components per row.
+    pub fn obs_dim(&self) -> usize {
+        self.sidecar.observation.components.len()
+    }
+
+    /// The observation of row `r`.
+    pub fn observation(&self, r: usize) -> &[f32] {
+        let d = self.obs_dim();
+        &self.observations[r * d..(r + 1) * d]
+    }
+
+    /// The action (steer, accel) of row `r`.
+    pub fn action(&self, r: usize) -> [f32; 2] {
+        [self.actions[2 * r], self.actions[2 * r + 1]]
+    }
+}
+
+/// Reads the sidecar of the data file `data`.
+pub fn read_sidecar(data: &Path) -> Result<Sidecar, DemosError> {
+    let path = sidecar_path(data);
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(DemosError::MissingSidecar {
+                data: data.to_path_buf(),
+                sidecar: path,
+            })
+        }
+        Err(source) => return Err(DemosError::Io { path, source }),
+    };
+    // Check the format before the exact shape, so that a future format says so.
+    let value: serde_json::Value =
+        serde_json::from_str(&text).map_err(|source| DemosError::BadSidecar {
+            path: path.clone(),
+            source,
+        })?;
+    let format = value
+        .get("format")
+        .and_then(|v| v.as_str())
+        .unwrap_or_default();
+    let version = value
+        .get("format_version")
+        .and_then(|v| v.as_u64())
+        .unwrap_or(0) as u32;
+    if format != FORMAT || version != FORMAT_VERSION {
+        return Err(DemosError::UnsupportedFormat {
+            path,
+            format: format.to_string(),
+            version,
+        });
+    }
+    serde_json::from_value(value).map_err(|source| DemosError::BadSidecar { path, source })
+}
+
+/// Reads the demonstrations file `path` and its sidecar, refusing a file that is truncated or
+/// corrupt, or that does not match its sidecar (layout, row and episode counts, and the copy
+/// of the sidecar embedded in the file).
+pub fn read_demos(path: &Path) -> Result<Demos, DemosError> {
+    let sidecar = read_sidecar(path)?;
+    let mismatch = |what: String| DemosError::Mismatch {
+        path: path.to_path_buf(),
+        what,
+    };
+    let file = std::fs::File::open(path).map_err(|source| DemosError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let parquet_err = |source| DemosError::Parquet {
+        path: path.to_path_buf(),
+        source,
+    };
+    let builder = ParquetRecordBatchReaderBuilder::try_new(file).map_err(parquet_err)?;
+
+    let obs_columns = &sidecar.observation.columns;
+    if obs_columns.len() != sidecar.observation.components.len()
+        || sidecar
+            .observation
+            .components
+            .iter()
+            .zip(obs_columns)
+            .any(|(c, col)| schema::observation_column(c) != *col)
+    {
+        return Err(mismatch(format!(
+            "observation columns {obs_columns:?} do not name the components {:?}",
+            sidecar.observation.components
+        )));
+    }
+    let expected_names = schema::column_names(obs_columns);
+    let arrow = builder.schema();
+    let names: Vec<&str> = arrow.fields().iter().map(|f| f.name().as_str()).collect();
+    if names != expected_names {
+        return Err(mismatch(format!(
+            "the file's columns are {names:?}; the sidecar's observation layout {:?} gives {expected_names:?}",
+            sidecar.observation.components
+        )));
+    }
+    if sidecar.columns != expected_names {
+        return Err(mismatch(format!(
+            "the sidecar lists the columns {:?}, the file has {names:?}",
+            sidecar.columns
+        )));
+    }
+    for (f, t) in arrow
+        .fields()
+        .iter()
+        .zip(schema::column_types(obs_columns.len()))
+    {
+        if f.data_type() != &t {
+            return Err(mismatch(format!(
+                "column {} is {}, expected {t}",
+                f.name(),
+                f.data_type()
+            )));
+        }
+    }
+    let meta = builder.metadata().file_metadata();
+    let file_rows = meta.num_rows();
+    if u64::try_from(file_rows).ok() != Some(sidecar.rows) {
+        return Err(mismatch(format!(
+            "the file has {file_rows} rows, the sidecar says {}",
+            sidecar.rows
+        )));
+    }
+    if sidecar.mode_index as usize >= sidecar.modes.len()
+        || sidecar.modes[sidecar.mode_index as usize] != sidecar.mode
+    {
+        return Err(mismatch(format!(
+            "mode {} is not modes[{}] of {:?}",
+            sidecar.mode, sidecar.mode_index, sidecar.modes
+        )));
+    }
+
+    let embedded = meta
+        .key_value_metadata()
+        .and_then(|kv| kv.iter().find(|k| k.key == METADATA_KEY))
+        .and_then(|k| k.value.as_deref())
+        .ok_or_else(|| {
+            mismatch(format!(
+                "the file has no `{METADATA_KEY}` metadata; it was not written by nearmiss collect"
+            ))
+        })?;
+    let embedded: Sidecar = serde_json::from_str(embedded)
+        .map_err(|e| mismatch(format!("the file's embedded sidecar is unreadable: {e}")))?;
+    if embedded != sidecar {
+        return Err(mismatch(format!(
+            "the sidecar describes other data (sidecar: {} episodes, {} rows, mode {}, seed {}, components {:?}; file: {} episodes, {} rows, mode {}, seed {}, components {:?}); was one of them replaced?",
+            sidecar.episodes, sidecar.rows, sidecar.mode, sidecar.seed, sidecar.observation.components,
+            embedded.episodes, embedded.rows, embedded.mode, embedded.seed, embedded.observation.components,
+        )));
+    }
+
+    // Read only what the learner needs.
+    let index = |name: &str| {
+        expected_names
+            .iter()
+            .position(|n| n == name)
+            .expect("a known column")
+    };
+    let d = obs_columns.len();
+    let obs_first = schema::LEADING.len();
+    let mut leaves = vec![index("episode"), index("step")];
+    leaves.extend(obs_first..obs_first + d);
+    leaves.extend([index("steer"), index("accel"), index("mode_index")]);
+    let mask = ProjectionMask::leaves(builder.parquet_schema(), leaves);
+    let reader = builder
+        .with_projection(mask)
+        .with_batch_size(64 * 1024)
+        .build()
+        .map_err(parquet_err)?;
+
+    let rows = sidecar.rows as usize;
+    let mut demos = Demos {
+        episode: Vec::with_capacity(rows),
+        step: Vec::with_capacity(rows),
+        observations: Vec::with_capacity(rows * d),
+        actions: Vec::with_capacity(rows * 2),
+        mode_index: Vec::with_capacity(rows),
+        sidecar,
+    };
+    for batch in reader {
+        let batch = batch.map_err(|source| DemosError::Arrow {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        // Projected columns: episode, step, obs…, steer, accel, mode_index.
+        let n = batch.num_rows();
+        demos
+            .episode
+            .extend_from_slice(batch.column(0).as_primitive::<UInt64Type>().values());
+        demos
+            .step
+            .extend_from_slice(batch.column(1).as_primitive::<UInt32Type>().values());
+        let base = demos.observations.len();
+        demos.observations.resize(base + n * d, 0.0);
+        for j in 0..d {
+            let col = batch.column(2 + j).as_primitive::<Float32Type>().values();
+            for (r, &v) in col.iter().enumerate() {
+                demos.observations[base + r * d + j] = v;
+            }
+        }
+        let steer = batch.column(2 + d).as_primitive::<Float32Type>().values();
+        let accel = batch.column(3 + d).as_primitive::<Float32Type>().values();
+        for (&s, &a) in steer.iter().zip(accel.iter()) {
+            demos.actions.extend([s, a]);
+        }
+        demos
+            .mode_index
+            .extend_from_slice(batch.column(4 + d).as_primitive::<UInt8Type>().values());
+        if batch.columns().iter().any(|c| c.null_count() > 0) {
+            return Err(mismatch("the file has null values".into()));
+        }
+    }
+    if demos.rows() != rows {
+        return Err(mismatch(format!(
+            "read {} rows, the sidecar says {rows}",
+            demos.rows()
+        )));
+    }
+    check_episodes(&demos).map_err(mismatch)?;
+    Ok(demos)
+}
+
+/// Episodes `0..episodes` appear in order, each with steps `0, 1, …`.
+fn check_episodes(d: &Demos) -> Result<(), String> {
+    let mut expected_episode = 0u64;
+    let mut expected_step = 0u32;
+    for (r, (&e, &s)) in d.episode.iter().zip(&d.step).enumerate() {
+        if s == 0 && r > 0 {
+            expected_episode += 1;
+            expected_step = 0;
+        }
+        if e != expected_episode || s != expected_step {
+            return Err(format!("row {r}: episode {e} step {s}, expected episode {expected_episode} step {expected_step}"));
+        }
+        expected_step += 1;
+    }
+    let episodes = if d.episode.is_empty() {
+        0
+    } else {
+        expected_episode + 1
+    };
+    if episodes != d.sidecar.episodes {
+        return Err(format!(
+            "the file holds {episodes} episodes, the sidecar says {}",
+            d.sidecar.episodes
+        ));
+    }
+    if let Some(&m) = d
+        .mode_index
+        .iter()
+        .find(|&&m| m as u32 != d.sidecar.mode_index)
+    {
+        return Err(format!(
+            "mode index {m} in a file of mode {} (index {})",
+            d.sidecar.mode, d.sidecar.mode_index
+        ));
+    }
+    Ok(())
+}
