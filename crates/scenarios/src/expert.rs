@@ -189,10 +189,9 @@ impl Expert {
     }
 
     fn merge(&mut self, obs: &Observation, watched: Option<VehicleObs>, rng: &mut Rng) -> f64 {
-        let ctx = Arc::clone(&self.ctx);
         let v = obs.ego.speed;
         let axis = Point::from_angle(obs.ego.heading);
-        let front = ctx.front.and_then(|i| obs.vehicles[i]);
+        let front = self.ctx.front.and_then(|i| obs.vehicles[i]);
         // The target lane's cars: nearest ahead and nearest behind, by longitudinal offset.
         let mut ahead: Option<(f64, VehicleObs)> = None;
         let mut behind: Option<(f64, VehicleObs)> = None;
@@ -219,7 +218,7 @@ impl Expert {
             } else {
                 // On the on-ramp, waiting for a gap: stop early enough to still steer over
                 // before the ramp ends, and let a close follower pass.
-                let remaining = ctx.route.length() - obs.ego_progress;
+                let remaining = self.ctx.route.length() - obs.ego_progress;
                 let stopping = v * v / (2.0 * (-mid(self.mode.brake)).max(0.5));
                 return if remaining < stopping + MERGE_LENGTH {
                     self.brake(rng)
@@ -258,15 +257,16 @@ impl Policy for Expert {
     }
 
     fn act(&mut self, obs: &Observation, rng: &mut Rng) -> Control {
-        let ctx = Arc::clone(&self.ctx);
-        let seen = obs.vehicles[ctx.watch];
+        // (Borrowing rather than cloning the shared context: an atomic reference count
+        // touched every step by every thread was the multi-threaded bottleneck.)
+        let seen = obs.vehicles[self.ctx.watch];
         self.seen_for = if seen.is_some() {
-            self.seen_for + ctx.dt
+            self.seen_for + self.ctx.dt
         } else {
             0.0
         };
         let watched = seen.filter(|_| self.seen_for >= self.reaction);
-        let mut u = match ctx.spec.kind {
+        let mut u = match self.ctx.spec.kind {
             ExpertKind::Crossing => self.crossing(obs, watched, rng),
             ExpertKind::Following => self.following(obs, watched, rng),
             ExpertKind::Merge => self.merge(obs, watched, rng),
@@ -277,6 +277,7 @@ impl Policy for Expert {
             }
         }
         // Steering: pure pursuit along the lane we are in (or changing into).
+        let ctx = &*self.ctx;
         let route = match (&ctx.alternative_route, self.merging) {
             (Some(alt), true) => alt,
             _ => &ctx.route,
