@@ -1,0 +1,157 @@
+//! The scenario commands end to end: JSON contracts, user errors (exit 2), outputs on disk.
+
+use std::process::{Command, Output};
+
+fn nearmiss(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_nearmiss"))
+        .args(args)
+        .output()
+        .expect("nearmiss runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+#[test]
+fn run_json_has_the_metrics() {
+    let o = nearmiss(&[
+        "run",
+        "--scenario",
+        "halting-car",
+        "--policy",
+        "timid",
+        "--episodes",
+        "50",
+        "--seed",
+        "3",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for key in [
+        "episodes",
+        "reward_mean",
+        "reward_ci95",
+        "collision_rate",
+        "success_rate",
+        "completion_time_mean",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key}: {v}");
+    }
+    assert_eq!(v["episodes"], 50);
+    // Same seed, same numbers.
+    let again = nearmiss(&[
+        "run",
+        "--scenario",
+        "halting-car",
+        "--policy",
+        "timid",
+        "--episodes",
+        "50",
+        "--seed",
+        "3",
+        "--json",
+    ]);
+    assert_eq!(o.stdout, again.stdout);
+}
+
+#[test]
+fn user_errors_exit_2_with_a_message() {
+    let o = nearmiss(&["run", "--scenario", "halting-car", "--policy", "bold"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("aggressive, timid"), "{}", stderr(&o));
+    let o = nearmiss(&["run", "--scenario", "highway", "--policy", "timid"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("built-ins"), "{}", stderr(&o));
+    let dir = std::env::temp_dir().join(format!("nearmiss-cli-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("d.parquet");
+    let o = nearmiss(&[
+        "collect",
+        "--scenario",
+        "merge",
+        "--mode",
+        "normal",
+        "--episodes",
+        "5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!out.exists());
+    // A scenario file with a bad value: file and line in the message.
+    let shown = nearmiss(&["scenarios", "show", "merge"]);
+    let text = String::from_utf8(shown.stdout)
+        .unwrap()
+        .replace("horizon = 40.0", "horizon = \"long\"");
+    let bad = dir.join("bad.toml");
+    std::fs::write(&bad, text).unwrap();
+    let o = nearmiss(&[
+        "run",
+        "--scenario",
+        bad.to_str().unwrap(),
+        "--policy",
+        "timid",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("bad.toml:") && !stderr(&o).contains("panicked"),
+        "{}",
+        stderr(&o)
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn shown_scenarios_load_back_and_collect_writes_both_files() {
+    let dir = std::env::temp_dir().join(format!("nearmiss-cli-show-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let shown = nearmiss(&["scenarios", "show", "wrong-direction"]);
+    let copy = dir.join("mine.toml");
+    std::fs::write(&copy, &shown.stdout).unwrap();
+    let out = dir.join("demos.parquet");
+    let o = nearmiss(&[
+        "collect",
+        "--scenario",
+        copy.to_str().unwrap(),
+        "--mode",
+        "aggressive",
+        "--episodes",
+        "20",
+        "--seed",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(out.exists());
+    assert!(dir.join("demos.parquet.json").exists());
+    let leftovers: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.file_name().to_string_lossy().contains("tmp"))
+        .collect();
+    assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn render_a_scenario_episode() {
+    let dir = std::env::temp_dir().join(format!("nearmiss-cli-render-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let png = dir.join("turn.png");
+    let o = nearmiss(&[
+        "render",
+        "--scenario",
+        "unprotected-turn",
+        "--steps",
+        "30",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
