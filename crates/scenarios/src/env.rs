@@ -222,6 +222,18 @@ impl Env {
         self.done
     }
 
+    /// Starts episode `episode` of `master_seed`, with the environment generator derived from
+    /// (master seed, scenario, episode); returns the first observation.
+    pub fn reset_episode(&mut self, master_seed: u64, episode: u64) -> &Observation {
+        let rng = crate::rng::episode_rng(
+            master_seed,
+            self.scenario.name(),
+            episode,
+            crate::rng::Stream::Environment,
+        );
+        self.reset(rng)
+    }
+
     /// Starts an episode with the environment generator `rng` (see
     /// [`crate::rng::episode_rng`]); returns the first observation.
     pub fn reset(&mut self, mut rng: Rng) -> &Observation {

@@ -54,14 +54,8 @@ pub fn run_episode<P: Policy + ?Sized>(
     episode: u64,
     mut on_step: impl FnMut(StepRecord<'_>),
 ) -> Result<EpisodeSummary, EnvError> {
-    let name = env.scenario().name().to_string();
-    env.reset(episode_rng(
-        master_seed,
-        &name,
-        episode,
-        Stream::Environment,
-    ));
-    let mut prng = episode_rng(master_seed, &name, episode, Stream::Policy);
+    env.reset_episode(master_seed, episode);
+    let mut prng = episode_rng(master_seed, env.scenario().name(), episode, Stream::Policy);
     policy.reset(&mut prng);
     let mut reward = 0.0;
     let mut steps = 0;

@@ -9,7 +9,6 @@
 //! observation of its next episode (the reward, flags and info are those of the final step).
 
 use crate::env::{Env, EnvError, SettingChoice, StepInfo, StepOutcome};
-use crate::rng::{episode_rng, Stream};
 use crate::scenario::Scenario;
 use nearmiss_sim::Control;
 use rayon::prelude::*;
@@ -72,7 +71,7 @@ impl VecEnv {
             s.episode = i as u64;
             s.outcome = None;
             s.final_obs = None;
-            start_episode(&mut s.env, master_seed, s.episode);
+            s.env.reset_episode(master_seed, s.episode);
         });
         self.gather();
         &self.obs
@@ -105,7 +104,7 @@ impl VecEnv {
                 if out.terminated || out.truncated {
                     s.final_obs = Some(s.env.observation().values.clone());
                     s.episode += n;
-                    start_episode(&mut s.env, seed, s.episode);
+                    s.env.reset_episode(seed, s.episode);
                 }
                 s.outcome = Some(out);
                 Ok(())
@@ -155,16 +154,6 @@ impl VecEnv {
     pub fn env(&self, i: usize) -> &Env {
         &self.slots[i].env
     }
-}
-
-fn start_episode(env: &mut Env, master_seed: u64, episode: u64) {
-    let name = env.scenario().name().to_string();
-    env.reset(episode_rng(
-        master_seed,
-        &name,
-        episode,
-        Stream::Environment,
-    ));
 }
 
 #[cfg(test)]
@@ -221,7 +210,7 @@ mod tests {
         let mut v = VecEnv::new(Arc::clone(&s), SettingChoice::Mixed, 3);
         v.reset(11);
         let mut single = Env::new(Arc::clone(&s), SettingChoice::Mixed);
-        single.reset(episode_rng(11, "halting-car", 2, Stream::Environment));
+        single.reset_episode(11, 2);
         assert_eq!(v.env(2).observation().values, single.observation().values);
         // Drive everything with full throttle until copy 0 ends its first episode.
         let full = vec![Control::new(0.0, 2.0); 3];
