@@ -4,6 +4,7 @@
 mod commands;
 mod error;
 mod output;
+mod progress;
 
 use clap::{Parser, Subcommand};
 use std::process::ExitCode;
@@ -28,6 +29,8 @@ enum Command {
     Run(commands::run::Args),
     /// Collect expert demonstrations of one mode to Parquet (with a JSON sidecar).
     Collect(commands::collect::Args),
+    /// Train the low-level imitation networks (branched CoIL, or the plain IL baseline).
+    TrainIl(commands::train_il::Args),
     /// Measure throughput.
     #[command(subcommand)]
     Bench(commands::bench::Bench),
@@ -41,6 +44,7 @@ fn main() -> ExitCode {
         Command::Scenarios(args) => commands::scenarios::run(args),
         Command::Run(args) => commands::run::run(args),
         Command::Collect(args) => commands::collect::run(args),
+        Command::TrainIl(args) => commands::train_il::run(args),
         Command::Bench(b) => commands::bench::run(b),
     };
     match result {

@@ -19,7 +19,7 @@ pub mod sidecar;
 pub use collect::{collect, mode_index, CollectConfig, CollectSummary};
 pub use error::DemosError;
 pub use read::{read_demos, read_sidecar, Demos};
-pub use sidecar::{sidecar_path, Sidecar};
+pub use sidecar::{fnv1a64, sidecar_path, Sidecar};
 
 /// The sidecar's `format`.
 pub const FORMAT: &str = "nearmiss-demos";

@@ -4,10 +4,8 @@ use crate::commands::run::{load_scenario, SettingArg};
 use crate::error::UserError;
 use crate::user_bail;
 use anyhow::Result;
-use indicatif::{ProgressBar, ProgressDrawTarget, ProgressStyle};
 use nearmiss_demos::{collect, mode_index, CollectConfig, DemosError};
 use nearmiss_scenarios::SettingChoice;
-use std::io::IsTerminal;
 use std::path::PathBuf;
 
 /// Flags of `nearmiss collect`.
@@ -75,19 +73,11 @@ pub fn run(args: Args) -> Result<()> {
     let mut config = CollectConfig::new(mode, args.seed, args.episodes);
     config.setting = SettingChoice::from(args.setting);
 
-    let bar = if args.quiet || !std::io::stderr().is_terminal() {
-        ProgressBar::hidden()
-    } else {
-        let bar = ProgressBar::with_draw_target(Some(args.episodes), ProgressDrawTarget::stderr());
-        bar.set_style(
-            ProgressStyle::with_template(
-                "collecting [{bar:30}] {pos}/{len} episodes · {elapsed} · eta {eta}",
-            )
-            .expect("a valid template")
-            .progress_chars("=> "),
-        );
-        bar
-    };
+    let bar = crate::progress::bar(
+        args.episodes,
+        "collecting [{bar:30}] {pos}/{len} episodes · {elapsed} · eta {eta}",
+        args.quiet,
+    );
     let start = std::time::Instant::now();
     let result = collect(&scenario, &config, &args.out, &|n| bar.inc(n));
     bar.finish_and_clear();

@@ -6,3 +6,4 @@ pub mod render;
 pub mod replay;
 pub mod run;
 pub mod scenarios;
+pub mod train_il;

@@ -17,7 +17,8 @@ pub struct Args {
     /// A built-in scenario name or a scenario file.
     #[arg(long)]
     pub scenario: String,
-    /// A mode name (`aggressive`, `timid`, …), `random-mode` or `hand-switch`.
+    /// A mode name (`aggressive`, `timid`, …), `random-mode`, `hand-switch`, `il:DIR` (a plain
+    /// IL network) or `mode:DIR:MODE` (one branch of a branched network).
     #[arg(long)]
     pub policy: String,
     /// Number of episodes.
@@ -68,19 +69,13 @@ pub fn load_scenario(name: &str) -> Result<Arc<Scenario>> {
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
     let scenario = load_scenario(&args.scenario)?;
-    if scenario.named_policy(&args.policy).is_none() {
-        user_bail!(
-            "unknown policy {:?} for scenario {}; expected one of: {}",
-            args.policy,
-            scenario.name(),
-            scenario.policy_names().join(", ")
-        );
-    }
+    let source = nearmiss_hreil::resolve(&scenario, &args.policy)
+        .map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
     if args.episodes == 0 {
         user_bail!("--episodes must be at least 1");
     }
     let choice = SettingChoice::from(args.setting);
-    let make = || scenario.named_policy(&args.policy).expect("checked above");
+    let make = || source.make();
     let start = std::time::Instant::now();
     let episodes = run_episodes(&scenario, make, choice, args.seed, args.episodes)?;
     let wall = start.elapsed().as_secs_f64();

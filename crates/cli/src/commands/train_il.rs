@@ -1,0 +1,144 @@
+//! `nearmiss train-il`: the low-level imitation networks from demonstrations.
+
+use crate::commands::run::load_scenario;
+use crate::user_bail;
+use anyhow::Result;
+use nearmiss_hreil::train_low_level;
+use nearmiss_learn::{Progress, TrainConfig};
+use std::path::PathBuf;
+
+/// Flags of `nearmiss train-il`.
+#[derive(clap::Args)]
+#[command(
+    after_help = "Examples:\n  nearmiss collect --scenario halting-car --mode aggressive --episodes 10000 --out agg.parquet\n  nearmiss collect --scenario halting-car --mode timid --episodes 10000 --out tim.parquet\n  nearmiss train-il --scenario halting-car --data agg.parquet --data tim.parquet --out models/coil\n  nearmiss train-il --scenario halting-car --data agg.parquet --data tim.parquet --out models/il --plain\n  nearmiss run --scenario halting-car --policy mode:models/coil:timid --episodes 1000"
+)]
+pub struct Args {
+    /// A built-in scenario name or a scenario file.
+    #[arg(long)]
+    scenario: String,
+    /// Demonstration files (`nearmiss collect`), one per mode or several.
+    #[arg(long, required = true)]
+    data: Vec<PathBuf>,
+    /// Output directory (model.safetensors, model.json, training.csv, checkpoints/).
+    #[arg(long)]
+    out: PathBuf,
+    /// Train the plain IL baseline (one unbranched network on all the data).
+    #[arg(long)]
+    plain: bool,
+    /// Upper bound on epochs (early stopping may end sooner).
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Seed of initialisation, split and shuffling.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Continue from the checkpoint in OUT/checkpoints (same flags; --epochs may grow).
+    #[arg(long)]
+    resume: bool,
+    /// Training samples per epoch.
+    #[arg(long)]
+    samples_per_epoch: Option<usize>,
+    /// Minibatch size.
+    #[arg(long)]
+    batch_size: Option<usize>,
+    /// Adam learning rate.
+    #[arg(long)]
+    learning_rate: Option<f64>,
+    /// Width of the shared hidden layer.
+    #[arg(long)]
+    trunk_hidden: Option<usize>,
+    /// Width of each branch's hidden layer.
+    #[arg(long)]
+    branch_hidden: Option<usize>,
+    /// Epochs without improvement before stopping.
+    #[arg(long)]
+    patience: Option<usize>,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Runs the command.
+pub fn run(args: Args) -> Result<()> {
+    let scenario = load_scenario(&args.scenario)?;
+    let d = TrainConfig::default();
+    let config = TrainConfig {
+        max_epochs: args.epochs.unwrap_or(d.max_epochs),
+        samples_per_epoch: args.samples_per_epoch.unwrap_or(d.samples_per_epoch),
+        batch_size: args.batch_size.unwrap_or(d.batch_size),
+        learning_rate: args.learning_rate.unwrap_or(d.learning_rate),
+        trunk_hidden: args.trunk_hidden.unwrap_or(d.trunk_hidden),
+        branch_hidden: args.branch_hidden.unwrap_or(d.branch_hidden),
+        patience: args.patience.unwrap_or(d.patience),
+        seed: args.seed,
+        ..d
+    };
+    if config.batch_size == 0
+        || config.max_epochs == 0
+        || config.trunk_hidden == 0
+        || config.branch_hidden == 0
+    {
+        user_bail!("--batch-size, --epochs and the hidden widths must be at least 1");
+    }
+    if !(config.learning_rate.is_finite() && config.learning_rate > 0.0) {
+        user_bail!("--learning-rate must be a positive number");
+    }
+    for p in &args.data {
+        if !p.exists() {
+            user_bail!("--data {}: no such file", p.display());
+        }
+    }
+    let bar = crate::progress::bar(
+        config.max_epochs as u64,
+        "training [{bar:30}] epoch {pos}/{len} · {msg} · {elapsed}",
+        args.quiet,
+    );
+    let start = std::time::Instant::now();
+    let result = train_low_level(
+        &scenario,
+        &args.data,
+        &args.out,
+        args.plain,
+        &config,
+        args.resume,
+        |p| match p {
+            Progress::Batch(_, done, of, loss) => {
+                bar.set_message(format!("batch {done}/{of} · loss {loss:.4}"))
+            }
+            Progress::Epoch(e, val) => {
+                bar.set_position(e as u64);
+                bar.println(format!("epoch {e}: validation L1 {val:.4}"));
+            }
+        },
+    );
+    bar.finish_and_clear();
+    let s = result.map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
+    let secs = start.elapsed().as_secs_f64();
+    let c = &s.card;
+    println!(
+        "{} · {} network · {} samples from {} files",
+        c.scenario,
+        c.kind,
+        s.samples,
+        c.data.len()
+    );
+    println!(
+        "  kept epoch {} of {} ({})",
+        c.best_epoch,
+        s.trained.log.len(),
+        if c.stopped_early {
+            "stopped early"
+        } else {
+            "epoch limit"
+        }
+    );
+    for (name, l1) in c.branches.iter().zip(&c.validation_l1) {
+        println!("  validation L1 {name:12} {l1:.4}");
+    }
+    let rate = s.trained.log.iter().map(|e| e.samples_per_sec).sum::<f64>()
+        / s.trained.log.len().max(1) as f64;
+    println!(
+        "  {secs:.1} s, {rate:.0} samples/s · wrote {}/model.safetensors, model.json, training.csv",
+        args.out.display()
+    );
+    Ok(())
+}

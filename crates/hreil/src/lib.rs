@@ -1,0 +1,11 @@
+//! # nearmiss-hreil
+//!
+//! H-ReIL on top of the scenarios and the learners: low-level driving modes learned by
+//! imitation ([`low_level`]), and naming policies for the command line ([`policies`]).
+//! (The high-level PPO mode switcher and the evaluation follow.)
+
+pub mod low_level;
+pub mod policies;
+
+pub use low_level::{train_low_level, LearnedPolicy, LowLevelModel, ModelCard, ModelError};
+pub use policies::{resolve, PolicyError, PolicySource};

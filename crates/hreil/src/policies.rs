@@ -1,0 +1,86 @@
+//! Naming policies on the command line.
+//!
+//! - a mode name (`aggressive`, `timid`, …): that mode's rule-based expert;
+//! - `random-mode`, `hand-switch`: the experts, switched at random or by the scenario's rule;
+//! - `il:DIR`: the plain IL network trained into DIR;
+//! - `mode:DIR:NAME`: branch NAME of the branched network trained into DIR.
+
+use crate::low_level::{LearnedPolicy, LowLevelModel, ModelError};
+use nearmiss_scenarios::{Policy, Scenario};
+use std::path::Path;
+use std::sync::Arc;
+
+/// A named policy, ready to make copies (one per worker).
+pub enum PolicySource {
+    /// Built by the scenario (experts and their switchers).
+    Scenario(Arc<Scenario>, String),
+    /// A learned network's branch.
+    Learned(LearnedPolicy),
+}
+
+impl PolicySource {
+    /// A fresh copy of the policy.
+    pub fn make(&self) -> Box<dyn Policy> {
+        match self {
+            PolicySource::Scenario(s, name) => s.named_policy(name).expect("checked in resolve"),
+            PolicySource::Learned(p) => Box::new(p.clone()),
+        }
+    }
+}
+
+/// Why a policy name could not be resolved.
+#[derive(Debug, thiserror::Error)]
+pub enum PolicyError {
+    /// Not a known form.
+    #[error("unknown policy {given:?}; expected one of {names}, il:DIR or mode:DIR:MODE")]
+    Unknown {
+        /// What was given.
+        given: String,
+        /// The scenario's policy names.
+        names: String,
+    },
+    /// The model could not be loaded.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The model has no such branch.
+    #[error("{dir}: the model has no branch {branch:?} (it has {have:?})")]
+    NoBranch {
+        /// The model directory.
+        dir: String,
+        /// The branch asked for.
+        branch: String,
+        /// The branches it has.
+        have: Vec<String>,
+    },
+}
+
+/// Resolves `name` for `scenario`.
+pub fn resolve(scenario: &Arc<Scenario>, name: &str) -> Result<PolicySource, PolicyError> {
+    if scenario.named_policy(name).is_some() {
+        return Ok(PolicySource::Scenario(
+            Arc::clone(scenario),
+            name.to_string(),
+        ));
+    }
+    let learned = |dir: &str, branch: &str| -> Result<PolicySource, PolicyError> {
+        let model = LowLevelModel::load(Path::new(dir), scenario)?;
+        let policy = model.policy(branch).ok_or_else(|| PolicyError::NoBranch {
+            dir: dir.to_string(),
+            branch: branch.to_string(),
+            have: model.card.branches.clone(),
+        })?;
+        Ok(PolicySource::Learned(policy))
+    };
+    if let Some(dir) = name.strip_prefix("il:") {
+        return learned(dir, "il");
+    }
+    if let Some(rest) = name.strip_prefix("mode:") {
+        if let Some((dir, mode)) = rest.rsplit_once(':') {
+            return learned(dir, mode);
+        }
+    }
+    Err(PolicyError::Unknown {
+        given: name.to_string(),
+        names: scenario.policy_names().join(", "),
+    })
+}

@@ -1,0 +1,560 @@
+//! Imitation learning of a [`BranchedMlp`]: Eq. (1)'s loss, minibatch Adam, a validation split
+//! by group (episode), per-branch validation L1 every epoch, early stopping, checkpoints and
+//! resume.
+//!
+//! The trainer sees only tensors: inputs, target outputs, a branch index and a group id per
+//! sample. What they mean (observations, actions, modes, episodes) is the caller's business.
+
+use crate::checkpoint::{self, Checkpoint};
+use crate::error::LearnError;
+use crate::inference::InferenceMlp;
+use crate::network::{branched_l1_loss, BranchedMlp, NetworkShape};
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use rand::seq::SliceRandom;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::time::Instant;
+
+/// Training samples, row-major.
+#[derive(Clone, Debug, Default)]
+pub struct Dataset {
+    /// Input width.
+    pub inputs: usize,
+    /// Output width.
+    pub outputs: usize,
+    /// `len × inputs` inputs (raw; the trainer normalises them).
+    pub x: Vec<f32>,
+    /// `len × outputs` targets.
+    pub y: Vec<f32>,
+    /// Branch of each sample.
+    pub branch: Vec<u8>,
+    /// Group of each sample (samples of a group go to the same side of the split).
+    pub group: Vec<u64>,
+}
+
+impl Dataset {
+    /// Number of samples.
+    pub fn len(&self) -> usize {
+        self.branch.len()
+    }
+
+    /// Whether there are no samples.
+    pub fn is_empty(&self) -> bool {
+        self.branch.is_empty()
+    }
+}
+
+/// Per-input standardisation, fitted on the training samples and stored with the model.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Normalizer {
+    /// Means.
+    pub mean: Vec<f32>,
+    /// Standard deviations (1 for constant inputs).
+    pub std: Vec<f32>,
+}
+
+impl Normalizer {
+    /// Fits the mean and standard deviation of each input over the rows `rows` of `x`.
+    pub fn fit(x: &[f32], inputs: usize, rows: &[usize]) -> Self {
+        let n = rows.len().max(1) as f64;
+        let mut mean = vec![0f64; inputs];
+        for &r in rows {
+            for (m, v) in mean.iter_mut().zip(&x[r * inputs..(r + 1) * inputs]) {
+                *m += *v as f64;
+            }
+        }
+        mean.iter_mut().for_each(|m| *m /= n);
+        let mut var = vec![0f64; inputs];
+        for &r in rows {
+            for ((s, v), m) in var
+                .iter_mut()
+                .zip(&x[r * inputs..(r + 1) * inputs])
+                .zip(&mean)
+            {
+                *s += (*v as f64 - m).powi(2);
+            }
+        }
+        Self {
+            mean: mean.iter().map(|&m| m as f32).collect(),
+            std: var
+                .iter()
+                .map(|&v| {
+                    let s = (v / n).sqrt();
+                    if s > 1e-6 {
+                        s as f32
+                    } else {
+                        1.0
+                    }
+                })
+                .collect(),
+        }
+    }
+
+    /// Normalises `row` in place.
+    #[inline]
+    pub fn apply(&self, row: &mut [f32]) {
+        for ((v, m), s) in row.iter_mut().zip(&self.mean).zip(&self.std) {
+            *v = (*v - m) / s;
+        }
+    }
+}
+
+/// Hyperparameters, with defaults.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Width of the shared hidden layer.
+    pub trunk_hidden: usize,
+    /// Width of each branch's hidden layer.
+    pub branch_hidden: usize,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Minibatch size.
+    pub batch_size: usize,
+    /// Upper bound on epochs.
+    pub max_epochs: usize,
+    /// Training samples drawn per epoch (all if larger than the training set).
+    pub samples_per_epoch: usize,
+    /// Stop after this many epochs without a validation improvement.
+    pub patience: usize,
+    /// Relative improvement that counts.
+    pub min_improvement: f64,
+    /// Fraction of groups held out for validation.
+    pub validation_fraction: f64,
+    /// Validation samples evaluated per epoch, at most.
+    pub validation_samples: usize,
+    /// Seed of initialisation, split and shuffling.
+    pub seed: u64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            trunk_hidden: 128,
+            branch_hidden: 64,
+            learning_rate: 1e-3,
+            batch_size: 256,
+            max_epochs: 30,
+            samples_per_epoch: 500_000,
+            patience: 4,
+            min_improvement: 0.005,
+            validation_fraction: 0.1,
+            validation_samples: 200_000,
+            seed: 0,
+        }
+    }
+}
+
+/// One epoch's figures.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct EpochLog {
+    /// 1-based epoch.
+    pub epoch: usize,
+    /// Mean training loss (Eq. 1) over the epoch's minibatches.
+    pub train_loss: f64,
+    /// Validation loss: the mean over branches of `validation_l1`.
+    pub validation_loss: f64,
+    /// Mean validation L1 per branch (NaN for a branch without validation samples).
+    pub validation_l1: Vec<f64>,
+    /// Wall time of the epoch, seconds.
+    pub seconds: f64,
+    /// Training samples per second.
+    pub samples_per_sec: f64,
+}
+
+/// Progress reports for a progress bar.
+#[derive(Clone, Copy, Debug)]
+pub enum Progress {
+    /// A minibatch finished: (epoch, batches done, batches in the epoch, running loss).
+    Batch(usize, usize, usize, f64),
+    /// An epoch finished.
+    Epoch(usize, f64),
+}
+
+/// The trained network and how it got there.
+#[derive(Clone, Debug)]
+pub struct Trained {
+    /// The network's shape.
+    pub shape: NetworkShape,
+    /// Input normalisation.
+    pub normalizer: Normalizer,
+    /// The best network (by validation loss), as plain arrays.
+    pub model: InferenceMlp,
+    /// The best network's safetensors bytes.
+    pub weights: Vec<u8>,
+    /// 1-based epoch of the best network.
+    pub best_epoch: usize,
+    /// Every epoch.
+    pub log: Vec<EpochLog>,
+    /// Whether early stopping ended training.
+    pub stopped_early: bool,
+}
+
+/// Deterministic validation membership of a group.
+fn is_validation(group: u64, seed: u64, fraction: f64) -> bool {
+    let mut z = group ^ seed.rotate_left(29) ^ 0x9E37_79B9_7F4A_7C15;
+    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    z ^= z >> 31;
+    ((z >> 11) as f64 / (1u64 << 53) as f64) < fraction
+}
+
+/// The network's heads: how many branches, and the bounds of each output.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Heads {
+    /// Number of branches (modes); 1 for the plain baseline.
+    pub branches: usize,
+    /// Lower bound of each output.
+    pub low: Vec<f32>,
+    /// Upper bound of each output.
+    pub high: Vec<f32>,
+}
+
+/// Where checkpoints go, and whether to continue from the one there.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Checkpointing<'a> {
+    /// Directory for the state after every epoch (written atomically); none: no checkpoints.
+    pub dir: Option<&'a Path>,
+    /// Continue from the checkpoint in `dir`. The Adam moments restart; everything else —
+    /// weights, epoch, best model, patience, log — is restored.
+    pub resume: bool,
+}
+
+/// Trains a network with the given heads on `data`.
+pub fn train(
+    data: &Dataset,
+    heads: &Heads,
+    config: &TrainConfig,
+    device: &Device,
+    checkpoints: Checkpointing<'_>,
+    mut on_progress: impl FnMut(Progress),
+) -> Result<Trained, LearnError> {
+    let (branches, low, high) = (heads.branches, heads.low.as_slice(), heads.high.as_slice());
+    let (checkpoint_dir, resume) = (checkpoints.dir, checkpoints.resume);
+    let (d, a) = (data.inputs, data.outputs);
+    if data.is_empty() {
+        return Err(LearnError::Data("no training samples".into()));
+    }
+    if data.x.len() != data.len() * d
+        || data.y.len() != data.len() * a
+        || low.len() != a
+        || high.len() != a
+    {
+        return Err(LearnError::Data("inconsistent dataset dimensions".into()));
+    }
+    if let Some(b) = data.branch.iter().find(|&&b| b as usize >= branches) {
+        return Err(LearnError::Data(format!(
+            "branch index {b} with only {branches} branches"
+        )));
+    }
+    let (train_rows, mut val_rows): (Vec<usize>, Vec<usize>) = (0..data.len())
+        .partition(|&r| !is_validation(data.group[r], config.seed, config.validation_fraction));
+    if train_rows.is_empty() {
+        return Err(LearnError::Data(
+            "the validation split left no training samples".into(),
+        ));
+    }
+    if val_rows.is_empty() {
+        // Too few groups to hold any out: validate on the training samples.
+        val_rows = train_rows.clone();
+    }
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
+    if val_rows.len() > config.validation_samples {
+        val_rows.shuffle(&mut rng);
+        val_rows.truncate(config.validation_samples);
+        val_rows.sort_unstable();
+    }
+    let normalizer = Normalizer::fit(&data.x, d, &train_rows);
+    let shape = NetworkShape {
+        inputs: d,
+        trunk_hidden: config.trunk_hidden,
+        branch_hidden: config.branch_hidden,
+        branches,
+        output_low: low.to_vec(),
+        output_high: high.to_vec(),
+    };
+    let device = device.clone().autodiff();
+    let mut net = BranchedMlp::new(&shape, config.seed, &device);
+    let mut state = Checkpoint::default();
+    if resume {
+        let dir = checkpoint_dir
+            .ok_or_else(|| LearnError::Data("--resume needs a checkpoint directory".into()))?;
+        state = checkpoint::load(dir, &shape, config)?;
+        net = checkpoint::weights_into(net, &state.weights)?;
+    }
+    let mut optim = AdamConfig::new().init();
+
+    // Normalised inputs, once.
+    let mut x = data.x.clone();
+    for row in x.chunks_mut(d) {
+        normalizer.apply(row);
+    }
+    let per_epoch = config.samples_per_epoch.min(train_rows.len()).max(1);
+    let batches = per_epoch.div_ceil(config.batch_size);
+    let mut stopped_early = false;
+    let mut best: Option<(InferenceMlp, Vec<u8>)> = match &state.best_weights {
+        Some(w) => {
+            let b = checkpoint::weights_into(BranchedMlp::new(&shape, 0, &device), w)?;
+            Some((InferenceMlp::from_network(&b, &shape), w.clone()))
+        }
+        None => None,
+    };
+    while state.epoch < config.max_epochs {
+        let epoch = state.epoch + 1;
+        let start = Instant::now();
+        let mut order = train_rows.clone();
+        order.shuffle(&mut ChaCha8Rng::seed_from_u64(
+            config.seed ^ (epoch as u64).wrapping_mul(0xA24B_AED4_963E_E407),
+        ));
+        order.truncate(per_epoch);
+        let mut loss_sum = 0.0;
+        for (bi, chunk) in order.chunks(config.batch_size).enumerate() {
+            let n = chunk.len();
+            let mut bx = Vec::with_capacity(n * d);
+            let mut by = Vec::with_capacity(n * a);
+            let mut masks = vec![vec![0f32; n]; branches];
+            let mut counts = vec![0usize; branches];
+            for (k, &r) in chunk.iter().enumerate() {
+                bx.extend_from_slice(&x[r * d..(r + 1) * d]);
+                by.extend_from_slice(&data.y[r * a..(r + 1) * a]);
+                let b = data.branch[r] as usize;
+                masks[b][k] = 1.0;
+                counts[b] += 1;
+            }
+            let tx = Tensor::<2>::from_data(TensorData::new(bx, [n, d]), &device);
+            let ty = Tensor::<2>::from_data(TensorData::new(by, [n, a]), &device);
+            let tm: Vec<(Tensor<2>, usize)> = masks
+                .into_iter()
+                .zip(counts)
+                .map(|(m, c)| {
+                    (
+                        Tensor::<2>::from_data(TensorData::new(m, [n, 1]), &device),
+                        c,
+                    )
+                })
+                .collect();
+            let loss = branched_l1_loss(&net.forward_all(tx), &ty, &tm);
+            let value = loss.clone().into_scalar::<f32>() as f64;
+            if !value.is_finite() {
+                return Err(LearnError::Diverged { epoch });
+            }
+            loss_sum += value;
+            let grads = GradientsParams::from_grads(loss.backward(), &net);
+            net = optim.step(config.learning_rate, net, grads);
+            if bi % 64 == 0 || bi + 1 == batches {
+                on_progress(Progress::Batch(
+                    epoch,
+                    bi + 1,
+                    batches,
+                    loss_sum / (bi + 1) as f64,
+                ));
+            }
+        }
+        let fast = InferenceMlp::from_network(&net, &shape);
+        let validation_l1 = validate(&fast, &x, data, &val_rows, branches);
+        let present: Vec<f64> = validation_l1
+            .iter()
+            .copied()
+            .filter(|v| v.is_finite())
+            .collect();
+        let validation_loss = present.iter().sum::<f64>() / present.len().max(1) as f64;
+        let seconds = start.elapsed().as_secs_f64();
+        state.log.push(EpochLog {
+            epoch,
+            train_loss: loss_sum / batches as f64,
+            validation_loss,
+            validation_l1,
+            seconds,
+            samples_per_sec: per_epoch as f64 / seconds,
+        });
+        on_progress(Progress::Epoch(epoch, validation_loss));
+        let weights = checkpoint::weights_bytes(&net)?;
+        if state
+            .best_loss
+            .is_none_or(|b| validation_loss < b * (1.0 - config.min_improvement))
+        {
+            state.best_loss = Some(validation_loss);
+            state.best_epoch = epoch;
+            state.since_best = 0;
+            state.best_weights = Some(weights.clone());
+            best = Some((fast, weights.clone()));
+        } else {
+            state.since_best += 1;
+        }
+        state.epoch = epoch;
+        state.weights = weights;
+        if let Some(dir) = checkpoint_dir {
+            checkpoint::save(dir, &state, &shape, config)?;
+        }
+        if state.since_best >= config.patience {
+            stopped_early = true;
+            break;
+        }
+    }
+    let (model, weights) = best.ok_or_else(|| {
+        LearnError::Data("no epoch was trained (max_epochs reached before)".into())
+    })?;
+    Ok(Trained {
+        shape,
+        normalizer,
+        model,
+        weights,
+        best_epoch: state.best_epoch,
+        log: state.log,
+        stopped_early,
+    })
+}
+
+/// Mean L1 per branch over the validation rows (inputs already normalised).
+fn validate(
+    model: &InferenceMlp,
+    x: &[f32],
+    data: &Dataset,
+    rows: &[usize],
+    branches: usize,
+) -> Vec<f64> {
+    let (d, a) = (data.inputs, data.outputs);
+    let mut sum = vec![0f64; branches];
+    let mut count = vec![0usize; branches];
+    let mut out = vec![0f32; a];
+    for &r in rows {
+        let b = data.branch[r] as usize;
+        model.forward(&x[r * d..(r + 1) * d], b, &mut out);
+        sum[b] += out
+            .iter()
+            .zip(&data.y[r * a..(r + 1) * a])
+            .map(|(p, t)| (p - t).abs() as f64)
+            .sum::<f64>();
+        count[b] += 1;
+    }
+    sum.iter()
+        .zip(&count)
+        .map(|(s, &c)| if c > 0 { s / c as f64 } else { f64::NAN })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Two branches with opposite targets: a branched network fits both, which a single
+    /// output could not.
+    fn toy(n: usize) -> Dataset {
+        let mut ds = Dataset {
+            inputs: 2,
+            outputs: 1,
+            ..Default::default()
+        };
+        for i in 0..n {
+            let u = (i % 97) as f32 / 97.0 * 2.0 - 1.0;
+            let b = (i % 2) as u8;
+            ds.x.extend_from_slice(&[u, 0.5]);
+            ds.y.push(if b == 0 { 0.8 * u } else { -0.8 * u });
+            ds.branch.push(b);
+            ds.group.push((i / 10) as u64);
+        }
+        ds
+    }
+
+    fn config() -> TrainConfig {
+        TrainConfig {
+            trunk_hidden: 16,
+            branch_hidden: 16,
+            max_epochs: 12,
+            samples_per_epoch: 4000,
+            learning_rate: 3e-3,
+            ..Default::default()
+        }
+    }
+
+    fn fit(
+        ds: &Dataset,
+        c: &TrainConfig,
+        dir: Option<&Path>,
+        resume: bool,
+    ) -> Result<Trained, LearnError> {
+        let heads = Heads {
+            branches: 2,
+            low: vec![-1.0],
+            high: vec![1.0],
+        };
+        train(
+            ds,
+            &heads,
+            c,
+            &Device::flex(),
+            Checkpointing { dir, resume },
+            |_| {},
+        )
+    }
+
+    #[test]
+    fn learns_two_opposite_branches() {
+        let t = fit(&toy(4000), &config(), None, false).unwrap();
+        let last = t.log.last().unwrap();
+        assert!(last.validation_loss < 0.1, "{:?}", t.log);
+        let mut out = [0f32];
+        let mut x = [0.5f32, 0.5];
+        t.normalizer.apply(&mut x);
+        t.model.forward(&x, 0, &mut out);
+        assert!((out[0] - 0.4).abs() < 0.15, "{out:?}");
+        t.model.forward(&x, 1, &mut out);
+        assert!((out[0] + 0.4).abs() < 0.15, "{out:?}");
+    }
+
+    #[test]
+    fn deterministic_for_a_seed() {
+        let ds = toy(2000);
+        let c = TrainConfig {
+            max_epochs: 2,
+            ..config()
+        };
+        let (a, b) = (
+            fit(&ds, &c, None, false).unwrap(),
+            fit(&ds, &c, None, false).unwrap(),
+        );
+        // (The safetensors bytes may order their header differently; the weights are equal.)
+        assert_eq!(a.model, b.model);
+        assert_eq!(a.log.len(), b.log.len());
+        assert_eq!(a.log[1].train_loss, b.log[1].train_loss);
+    }
+
+    #[test]
+    fn resume_continues_from_the_checkpoint() {
+        let dir =
+            std::env::temp_dir().join(format!("nearmiss-learn-resume-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let ds = toy(2000);
+        let two = TrainConfig {
+            max_epochs: 2,
+            patience: 100,
+            ..config()
+        };
+        let first = fit(&ds, &two, Some(&dir), false).unwrap();
+        assert_eq!(first.log.len(), 2);
+        let four = TrainConfig {
+            max_epochs: 4,
+            ..two.clone()
+        };
+        let resumed = fit(&ds, &four, Some(&dir), true).unwrap();
+        assert_eq!(resumed.log.len(), 4, "epochs 1–2 restored, 3–4 trained");
+        assert_eq!(resumed.log[..2], first.log[..]);
+        // A checkpoint of another shape is refused.
+        let other = TrainConfig {
+            trunk_hidden: 8,
+            ..four
+        };
+        assert!(fit(&ds, &other, Some(&dir), true).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn bad_data_is_an_error() {
+        let mut ds = toy(100);
+        ds.branch[3] = 5;
+        assert!(fit(&ds, &config(), None, false).is_err());
+        assert!(fit(&Dataset::default(), &config(), None, false).is_err());
+    }
+}

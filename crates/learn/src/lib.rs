@@ -1,0 +1,36 @@
+//! # nearmiss-learn
+//!
+//! Networks and learners. It knows nothing of driving: it sees tensors.
+//!
+//! - [`network`]: the branched CoIL MLP (shared trunk, one branch per mode) and Eq. (1)'s loss.
+//! - [`imitation`]: training it from samples, with normalisation, a validation split, early
+//!   stopping, checkpoints and resume.
+//! - [`inference`]: a fast hand-written forward pass over the trained weights.
+//! - [`checkpoint`]: weights as safetensors, checkpoints, atomic writes.
+//!
+//! Models run on any burn device: the CPU default is [`default_device`] (burn's Flex backend);
+//! the `cuda` feature adds `Device::cuda(0)`.
+
+pub mod checkpoint;
+pub mod error;
+pub mod imitation;
+pub mod inference;
+pub mod network;
+
+pub use error::LearnError;
+pub use imitation::{
+    train, Checkpointing, Dataset, EpochLog, Heads, Normalizer, Progress, TrainConfig, Trained,
+};
+pub use inference::InferenceMlp;
+pub use network::{BranchedMlp, NetworkShape};
+
+/// The device training uses by default: burn's Flex CPU backend.
+pub fn default_device() -> burn::prelude::Device {
+    burn::prelude::Device::flex()
+}
+
+/// Rebuilds the inference network from a shape and safetensors bytes (as saved by training).
+pub fn load_inference(shape: &NetworkShape, weights: &[u8]) -> Result<InferenceMlp, LearnError> {
+    let net = checkpoint::weights_into(BranchedMlp::new(shape, 0, &default_device()), weights)?;
+    Ok(InferenceMlp::from_network(&net, shape))
+}
