@@ -11,6 +11,7 @@
 //! Models run on any burn device: the CPU default is [`default_device`] (burn's Flex backend);
 //! the `cuda` feature adds `Device::cuda(0)`.
 
+pub mod bench;
 pub mod checkpoint;
 pub mod error;
 pub mod imitation;

@@ -19,6 +19,22 @@ pub enum Bench {
     /// The full environment with an expert driving: dynamics, ado policy, observation with
     /// noise and occlusion, collision checks, episode resets.
     Env(EnvArgs),
+    /// Imitation training (samples/s) and network inference (batch 256, batch 1).
+    Learn(LearnArgs),
+}
+
+/// Flags of `nearmiss bench learn`.
+#[derive(clap::Args)]
+pub struct LearnArgs {
+    /// Observation width of the synthetic data.
+    #[arg(long, default_value_t = 10)]
+    inputs: usize,
+    /// Training samples.
+    #[arg(long, default_value_t = 200_000)]
+    samples: usize,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Flags of `nearmiss bench env`.
@@ -54,6 +70,7 @@ pub fn run(bench: Bench) -> Result<()> {
     match bench {
         Bench::Sim(args) => sim(args),
         Bench::Env(args) => env(args),
+        Bench::Learn(args) => learn(args),
     }
 }
 
@@ -198,6 +215,23 @@ fn env(args: EnvArgs) -> Result<()> {
         );
         println!("  one env, one thread   {:>12.0} steps/s", one);
         println!("  all threads           {:>12.0} steps/s", all);
+    }
+    Ok(())
+}
+
+fn learn(args: LearnArgs) -> Result<()> {
+    let m = nearmiss_learn::bench::measure(args.inputs.max(1), args.samples.max(1000));
+    if args.json {
+        println!("{}", serde_json::to_string_pretty(&m)?);
+    } else {
+        println!("nearmiss bench learn — {} inputs, default network (128 trunk, 64 per branch, 2 branches)", m.inputs);
+        println!(
+            "  training             {:>10.0} samples/s ({:.0} µs per Adam step at batch 256)",
+            m.train_samples_per_sec, m.train_step_us
+        );
+        println!("  burn forward, 256    {:>10.1} µs", m.burn_forward_256_us);
+        println!("  fast forward, 256    {:>10.1} µs", m.fast_forward_256_us);
+        println!("  fast forward, 1      {:>10.3} µs", m.fast_forward_1_us);
     }
     Ok(())
 }

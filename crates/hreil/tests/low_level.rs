@@ -1,0 +1,143 @@
+//! Learned modes end to end: demonstrations → training → model directory → loading (with its
+//! refusals) → driving.
+
+use nearmiss_demos::{collect, CollectConfig};
+use nearmiss_hreil::{resolve, train_low_level, LowLevelModel};
+use nearmiss_learn::TrainConfig;
+use nearmiss_scenarios::{run_episodes, Scenario, SettingChoice};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+fn scenario(name: &str) -> Arc<Scenario> {
+    Arc::new(Scenario::builtin(name).unwrap().unwrap())
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("nearmiss-hreil-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn demos(s: &Arc<Scenario>, dir: &Path, episodes: u64) -> Vec<PathBuf> {
+    (0..s.mode_count())
+        .map(|m| {
+            let path = dir.join(format!("{m}.parquet"));
+            collect(s, &CollectConfig::new(m, 1, episodes), &path, &|_| {}).unwrap();
+            path
+        })
+        .collect()
+}
+
+fn quick() -> TrainConfig {
+    TrainConfig {
+        max_epochs: 2,
+        samples_per_epoch: 20_000,
+        trunk_hidden: 32,
+        branch_hidden: 16,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn trains_saves_loads_and_drives() {
+    let s = scenario("halting-car");
+    let dir = tmp("drive");
+    let data = demos(&s, &dir, 100);
+    let out = dir.join("coil");
+    let summary = train_low_level(&s, &data, &out, false, &quick(), false, |_| {}).unwrap();
+    assert_eq!(summary.card.branches, ["aggressive", "timid"]);
+    assert_eq!(summary.card.data.len(), 2);
+    for f in [
+        "model.safetensors",
+        "model.json",
+        "training.csv",
+        "checkpoints/checkpoint.json",
+    ] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let csv = std::fs::read_to_string(out.join("training.csv")).unwrap();
+    assert!(csv.starts_with(
+        "epoch,train_loss,validation_loss,validation_l1_aggressive,validation_l1_timid"
+    ));
+    let model = LowLevelModel::load(&out, &s).unwrap();
+    assert!(model.policy("timid").is_some() && model.policy("il").is_none());
+    // It drives: every episode ends one way or another, actions inside the bounds.
+    let source = resolve(&s, &format!("mode:{}:aggressive", out.display())).unwrap();
+    let eps = run_episodes(&s, || source.make(), SettingChoice::Mixed, 0, 50).unwrap();
+    assert_eq!(eps.len(), 50);
+    let plain = dir.join("il");
+    let card = train_low_level(&s, &data, &plain, true, &quick(), false, |_| {})
+        .unwrap()
+        .card;
+    assert_eq!(card.kind, "plain");
+    assert!(resolve(&s, &format!("il:{}", plain.display())).is_ok());
+    assert!(resolve(&s, &format!("mode:{}:normal", out.display())).is_err());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn mismatched_or_corrupt_models_are_refused() {
+    let s = scenario("halting-car");
+    let dir = tmp("refuse");
+    let data = demos(&s, &dir, 40);
+    let out = dir.join("coil");
+    train_low_level(&s, &data, &out, false, &quick(), false, |_| {}).unwrap();
+    // Another scenario.
+    let e = LowLevelModel::load(&out, &scenario("merge"))
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("trained for scenario \"halting-car\""), "{e}");
+    // Another observation layout (a user's edited copy of the scenario).
+    let edited = s.source.replace(
+        "components = [\"ego.y\", \"ego.vy\"",
+        "components = [\"ego.vy\", \"ego.y\"",
+    );
+    let other = Scenario::from_source(&edited, "edited.toml").unwrap();
+    let e = LowLevelModel::load(&out, &other).unwrap_err().to_string();
+    assert!(e.contains("observation layout"), "{e}");
+    // Corrupt weights.
+    let w = out.join("model.safetensors");
+    let bytes = std::fs::read(&w).unwrap();
+    std::fs::write(&w, &bytes[..bytes.len() / 2]).unwrap();
+    let e = LowLevelModel::load(&out, &s).unwrap_err().to_string();
+    assert!(
+        e.contains("model.safetensors") && e.contains("corrupt"),
+        "{e}"
+    );
+    std::fs::write(&w, &bytes).unwrap();
+    assert!(LowLevelModel::load(&out, &s).is_ok());
+    // A card that is not JSON, or of another format.
+    let card = out.join("model.json");
+    let text = std::fs::read_to_string(&card).unwrap();
+    std::fs::write(&card, &text[..text.len() / 3]).unwrap();
+    assert!(LowLevelModel::load(&out, &s)
+        .unwrap_err()
+        .to_string()
+        .contains("not a model card"));
+    std::fs::write(
+        &card,
+        text.replace("nearmiss-low-level-1", "nearmiss-low-level-9"),
+    )
+    .unwrap();
+    assert!(LowLevelModel::load(&out, &s)
+        .unwrap_err()
+        .to_string()
+        .contains("unknown model format"));
+    // Demonstrations of another scenario are refused for training.
+    let e = train_low_level(
+        &scenario("merge"),
+        &data,
+        &dir.join("x"),
+        false,
+        &quick(),
+        false,
+        |_| {},
+    )
+    .unwrap_err()
+    .to_string();
+    assert!(
+        e.contains("demonstrations of scenario \"halting-car\""),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
