@@ -155,3 +155,86 @@ fn render_a_scenario_episode() {
     assert_eq!(&std::fs::read(&png).unwrap()[1..4], b"PNG");
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn train_il_then_drive_with_a_learned_mode() {
+    let dir = std::env::temp_dir().join(format!("nearmiss-cli-il-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = |f: &str| dir.join(f).to_str().unwrap().to_string();
+    for m in ["aggressive", "timid"] {
+        let o = nearmiss(&[
+            "collect",
+            "--scenario",
+            "halting-car",
+            "--mode",
+            m,
+            "--episodes",
+            "60",
+            "--seed",
+            "1",
+            "--out",
+            &path(&format!("{m}.parquet")),
+            "--quiet",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+    }
+    let o = nearmiss(&[
+        "train-il",
+        "--scenario",
+        "halting-car",
+        "--data",
+        &path("aggressive.parquet"),
+        "--data",
+        &path("timid.parquet"),
+        "--out",
+        &path("coil"),
+        "--epochs",
+        "2",
+        "--samples-per-epoch",
+        "5000",
+        "--quiet",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("validation L1 timid"));
+    let policy = format!("mode:{}:timid", path("coil"));
+    let o = nearmiss(&[
+        "run",
+        "--scenario",
+        "halting-car",
+        "--policy",
+        &policy,
+        "--episodes",
+        "20",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    // The model belongs to halting-car: another scenario refuses it (exit 2, says why).
+    let o = nearmiss(&[
+        "run",
+        "--scenario",
+        "merge",
+        "--policy",
+        &policy,
+        "--episodes",
+        "5",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("trained for scenario"),
+        "{}",
+        stderr(&o)
+    );
+    // Demonstrations of the wrong scenario are refused too.
+    let o = nearmiss(&[
+        "train-il",
+        "--scenario",
+        "merge",
+        "--data",
+        &path("timid.parquet"),
+        "--out",
+        &path("x"),
+        "--quiet",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
