@@ -152,7 +152,8 @@ impl Default for TrainConfig {
 pub struct EpochLog {
     /// 1-based epoch.
     pub epoch: usize,
-    /// Mean training loss (Eq. 1) over the epoch's minibatches.
+    /// Mean training loss (Eq. 1, each output's error divided by its spread) over the epoch's
+    /// minibatches.
     pub train_loss: f64,
     /// Validation loss: the mean over branches of `validation_l1`.
     pub validation_loss: f64,
@@ -291,6 +292,13 @@ pub fn train(
     for row in x.chunks_mut(d) {
         normalizer.apply(row);
     }
+    // Each output's error is weighed by the inverse of its spread in the training targets (so
+    // rare, small steering corrections are not drowned by acceleration errors).
+    let target_spread = Normalizer::fit(&data.y, a, &train_rows).std;
+    let scale = Tensor::<2>::from_data(
+        TensorData::new(target_spread.iter().map(|s| 1.0 / s.max(1e-3)).collect::<Vec<f32>>(), [1, a]),
+        &device,
+    );
     let per_epoch = config.samples_per_epoch.min(train_rows.len()).max(1);
     let batches = per_epoch.div_ceil(config.batch_size);
     let mut stopped_early = false;
@@ -335,7 +343,7 @@ pub fn train(
                     )
                 })
                 .collect();
-            let loss = branched_l1_loss(&net.forward_all(tx), &ty, &tm);
+            let loss = branched_l1_loss(&net.forward_all(tx), &ty, &tm, &scale);
             let value = loss.clone().into_scalar::<f32>() as f64;
             if !value.is_finite() {
                 return Err(LearnError::Diverged { epoch });
