@@ -127,6 +127,9 @@ pub struct TrainConfig {
     pub validation_samples: usize,
     /// Seed of initialisation, split and shuffling.
     pub seed: u64,
+    /// Measure each output's error in half-ranges of its bounds (see docs/imitation.md).
+    #[serde(default)]
+    pub range_weighted_loss: bool,
 }
 
 impl Default for TrainConfig {
@@ -143,6 +146,7 @@ impl Default for TrainConfig {
             validation_fraction: 0.1,
             validation_samples: 200_000,
             seed: 0,
+            range_weighted_loss: false,
         }
     }
 }
@@ -152,8 +156,7 @@ impl Default for TrainConfig {
 pub struct EpochLog {
     /// 1-based epoch.
     pub epoch: usize,
-    /// Mean training loss (Eq. 1, each output's error divided by its spread) over the epoch's
-    /// minibatches.
+    /// Mean training loss (Eq. 1) over the epoch's minibatches.
     pub train_loss: f64,
     /// Validation loss: the mean over branches of `validation_l1`.
     pub validation_loss: f64,
@@ -292,13 +295,21 @@ pub fn train(
     for row in x.chunks_mut(d) {
         normalizer.apply(row);
     }
-    // Each output's error is weighed by the inverse of its spread in the training targets (so
-    // rare, small steering corrections are not drowned by acceleration errors).
-    let target_spread = Normalizer::fit(&data.y, a, &train_rows).std;
-    let scale = Tensor::<2>::from_data(
-        TensorData::new(target_spread.iter().map(|s| 1.0 / s.max(1e-3)).collect::<Vec<f32>>(), [1, a]),
-        &device,
-    );
+    // With `range_weighted_loss`, each output's error is measured in half-ranges of its bounds,
+    // so that steering (a range of 1 rad) and acceleration (5.5 m/s²) count alike; otherwise
+    // Eq. (1) as written.
+    let weights: Vec<f32> = low
+        .iter()
+        .zip(high)
+        .map(|(l, h)| {
+            if config.range_weighted_loss {
+                2.0 / (h - l).max(1e-6)
+            } else {
+                1.0
+            }
+        })
+        .collect();
+    let scale = Tensor::<2>::from_data(TensorData::new(weights, [1, a]), &device);
     let per_epoch = config.samples_per_epoch.min(train_rows.len()).max(1);
     let batches = per_epoch.div_ceil(config.batch_size);
     let mut stopped_early = false;

@@ -121,8 +121,7 @@ fn seeded_linear(inputs: usize, outputs: usize, rng: &mut ChaCha8Rng, device: &D
 /// Eq. (1) of the paper: the mean over modes of the mean L1 distance between expert and
 /// predicted actions. `masks[i]` is `([batch, 1]` with 1 where the sample belongs to mode `i`,
 /// the number of such samples`)`; modes absent from the batch are left out of the mean.
-/// `scale` (`[1, outputs]`) weighs each output's absolute error, so that an output with a small
-/// range (steering) counts as much as one with a large range (acceleration).
+/// `scale` (`[1, outputs]`) weighs each output's absolute error (ones: Eq. (1) as written).
 /// Returns a one-element tensor.
 pub fn branched_l1_loss(
     predictions: &[Tensor<2>],
@@ -130,7 +129,11 @@ pub fn branched_l1_loss(
     masks: &[(Tensor<2>, usize)],
     scale: &Tensor<2>,
 ) -> Tensor<1> {
-    let present: Vec<_> = predictions.iter().zip(masks).filter(|(_, (_, n))| *n > 0).collect();
+    let present: Vec<_> = predictions
+        .iter()
+        .zip(masks)
+        .filter(|(_, (_, n))| *n > 0)
+        .collect();
     let mut total = Tensor::<1>::zeros([1], &target.device());
     for &(pred, (mask, n)) in &present {
         let l1 = ((pred.clone() - target.clone()).abs() * scale.clone()).sum_dim(1) * mask.clone();

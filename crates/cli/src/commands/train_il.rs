@@ -52,6 +52,10 @@ pub struct Args {
     /// Epochs without improvement before stopping.
     #[arg(long)]
     patience: Option<usize>,
+    /// Measure each action component's error in half-ranges of its bounds (steering counts as
+    /// much as acceleration); see docs/imitation.md for when it helps.
+    #[arg(long)]
+    range_weighted_loss: bool,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -70,6 +74,7 @@ pub fn run(args: Args) -> Result<()> {
         branch_hidden: args.branch_hidden.unwrap_or(d.branch_hidden),
         patience: args.patience.unwrap_or(d.patience),
         seed: args.seed,
+        range_weighted_loss: args.range_weighted_loss,
         ..d
     };
     if config.batch_size == 0
