@@ -5,8 +5,12 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:-out/demo}
 mkdir -p "$out"
-cargo build --release --quiet -p nearmiss-cli
-bin=target/release/nearmiss
+# NEARMISS_BIN: an already built binary (the test script passes the one `cargo test` built).
+bin=${NEARMISS_BIN:-}
+if [ -z "$bin" ]; then
+  cargo build --release --quiet -p nearmiss-cli
+  bin=target/release/nearmiss
+fi
 
 # The simulator: the demo intersection as PNG and SVG, and a replayed left turn.
 $bin render --out "$out/intersection.png"

@@ -24,4 +24,4 @@ echo "== CARLO cross-check (numpy reference, 1e-9)"
 python3 tests/carlo_reference/carlo_reference.py --nearmiss target/release/nearmiss
 
 echo "== CLI smoke: the README's demo"
-bash scripts/demo.sh "$(mktemp -d)"
+NEARMISS_BIN=target/release/nearmiss bash scripts/demo.sh "$(mktemp -d)"
