@@ -27,7 +27,7 @@ pub struct Args {
     /// Number of episodes.
     #[arg(long, default_value_t = 1000)]
     pub episodes: u64,
-    /// The Parquet file to write (its sidecar is FILE.json next to it).
+    /// The Parquet file to write (its sidecar is FILE.parquet.json next to it).
     #[arg(long, value_name = "FILE.parquet")]
     pub out: PathBuf,
     /// Master seed; episode k's draws derive from (seed, scenario, k), as in `nearmiss run`.
