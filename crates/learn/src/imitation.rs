@@ -130,6 +130,9 @@ pub struct TrainConfig {
     /// Measure each output's error in half-ranges of its bounds (see docs/imitation.md).
     #[serde(default)]
     pub range_weighted_loss: bool,
+    /// Weigh each output's error by these factors (overrides `range_weighted_loss`).
+    #[serde(default)]
+    pub output_weights: Option<Vec<f32>>,
 }
 
 impl Default for TrainConfig {
@@ -147,6 +150,7 @@ impl Default for TrainConfig {
             validation_samples: 200_000,
             seed: 0,
             range_weighted_loss: false,
+            output_weights: None,
         }
     }
 }
@@ -296,19 +300,28 @@ pub fn train(
         normalizer.apply(row);
     }
     // With `range_weighted_loss`, each output's error is measured in half-ranges of its bounds,
-    // so that steering (a range of 1 rad) and acceleration (5.5 m/s²) count alike; otherwise
-    // Eq. (1) as written.
-    let weights: Vec<f32> = low
-        .iter()
-        .zip(high)
-        .map(|(l, h)| {
-            if config.range_weighted_loss {
-                2.0 / (h - l).max(1e-6)
-            } else {
-                1.0
-            }
-        })
-        .collect();
+    // so that steering (a range of 1 rad) and acceleration (5.5 m/s²) count alike; with
+    // `output_weights`, by the given factors; otherwise Eq. (1) as written.
+    let weights: Vec<f32> = match &config.output_weights {
+        Some(w) if w.len() == a => w.clone(),
+        Some(w) => {
+            return Err(LearnError::Data(format!(
+                "{} output weights for {a} outputs",
+                w.len()
+            )))
+        }
+        None => low
+            .iter()
+            .zip(high)
+            .map(|(l, h)| {
+                if config.range_weighted_loss {
+                    2.0 / (h - l).max(1e-6)
+                } else {
+                    1.0
+                }
+            })
+            .collect(),
+    };
     let scale = Tensor::<2>::from_data(TensorData::new(weights, [1, a]), &device);
     let per_epoch = config.samples_per_epoch.min(train_rows.len()).max(1);
     let batches = per_epoch.div_ceil(config.batch_size);
@@ -571,6 +584,14 @@ mod tests {
 
     #[test]
     fn bad_data_is_an_error() {
+        let wrong_weights = TrainConfig {
+            output_weights: Some(vec![1.0, 2.0]),
+            ..config()
+        };
+        assert!(
+            fit(&toy(100), &wrong_weights, None, false).is_err(),
+            "two weights for one output"
+        );
         let mut ds = toy(100);
         ds.branch[3] = 5;
         assert!(fit(&ds, &config(), None, false).is_err());

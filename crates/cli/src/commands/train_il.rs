@@ -56,6 +56,9 @@ pub struct Args {
     /// much as acceleration); see docs/imitation.md for when it helps.
     #[arg(long)]
     range_weighted_loss: bool,
+    /// Weigh the steering and acceleration errors by these factors, e.g. `2,1`.
+    #[arg(long, value_name = "STEER,ACCEL", value_delimiter = ',')]
+    action_weights: Option<Vec<f32>>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -75,8 +78,14 @@ pub fn run(args: Args) -> Result<()> {
         patience: args.patience.unwrap_or(d.patience),
         seed: args.seed,
         range_weighted_loss: args.range_weighted_loss,
+        output_weights: args.action_weights.clone(),
         ..d
     };
+    if let Some(w) = &config.output_weights {
+        if w.len() != 2 || w.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
+            user_bail!("--action-weights expects two positive numbers STEER,ACCEL, got {w:?}");
+        }
+    }
     if config.batch_size == 0
         || config.max_epochs == 0
         || config.trunk_hidden == 0
