@@ -97,12 +97,8 @@ pub fn sidecar_path(data: &Path) -> PathBuf {
     PathBuf::from(s)
 }
 
-/// FNV-1a, 64-bit.
-pub fn fnv1a64(bytes: &[u8]) -> u64 {
-    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
-        (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
-    })
-}
+/// FNV-1a, 64-bit (the scenarios crate's, so there is one).
+pub use nearmiss_scenarios::rng::fnv1a64;
 
 #[cfg(test)]
 mod tests {

@@ -21,15 +21,16 @@ pub enum Stream {
 }
 
 /// FNV-1a of the scenario name, to separate scenarios that share a master seed.
-fn name_hash(name: &str) -> u64 {
-    name.bytes().fold(0xcbf2_9ce4_8422_2325u64, |h, b| {
+/// FNV-1a, 64-bit (also the hash that demonstration and model files record of their inputs).
+pub fn fnv1a64(bytes: &[u8]) -> u64 {
+    bytes.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, &b| {
         (h ^ b as u64).wrapping_mul(0x0100_0000_01b3)
     })
 }
 
 /// The generator for one (master seed, scenario, episode, stream).
 pub fn episode_rng(master: u64, scenario: &str, episode: u64, stream: Stream) -> Rng {
-    let mut rng = Rng::seed_from_u64(master ^ name_hash(scenario).rotate_left(17));
+    let mut rng = Rng::seed_from_u64(master ^ fnv1a64(scenario.as_bytes()).rotate_left(17));
     rng.set_stream(episode.wrapping_mul(2).wrapping_add(stream as u64));
     rng
 }
