@@ -408,4 +408,7 @@ impl Policy for LearnedPolicy {
     fn act(&mut self, obs: &Observation, _rng: &mut nearmiss_scenarios::rng::Rng) -> Control {
         self.action(&obs.values)
     }
+
+    /// A network has no memory: nothing to keep current.
+    fn observe(&mut self, _obs: &Observation, _rng: &mut nearmiss_scenarios::rng::Rng) {}
 }

@@ -6,6 +6,7 @@
 //! - [`imitation`]: training it from samples, with normalisation, a validation split, early
 //!   stopping, checkpoints and resume.
 //! - [`inference`]: a fast hand-written forward pass over the trained weights.
+//! - [`ppo`]: PPO for discrete actions over any vectorised environment (the high level).
 //! - [`checkpoint`]: weights as safetensors, checkpoints, atomic writes.
 //!
 //! Models run on any burn device: the CPU default is [`default_device`] (burn's Flex backend);
@@ -17,6 +18,7 @@ pub mod error;
 pub mod imitation;
 pub mod inference;
 pub mod network;
+pub mod ppo;
 
 pub use error::LearnError;
 pub use imitation::{

@@ -394,9 +394,10 @@ impl<P: Policy> Policy for ModeSwitcher<P> {
         // current; only the chosen one's action is used.
         let mut chosen = Control::default();
         for (i, m) in self.modes.iter_mut().enumerate() {
-            let c = m.act(obs, rng);
             if i == self.current {
-                chosen = c;
+                chosen = m.act(obs, rng);
+            } else {
+                m.observe(obs, rng);
             }
         }
         chosen

@@ -10,6 +10,12 @@ pub trait Policy: Send {
     fn reset(&mut self, rng: &mut Rng);
     /// The action for this observation. Draws (per-step perturbations) come from `rng`.
     fn act(&mut self, obs: &Observation, rng: &mut Rng) -> Control;
+    /// Sees an observation while another policy drives (a mode switcher's inactive modes), so
+    /// that memory such as reaction timers stays current. The default acts and discards the
+    /// action (drawing from `rng` as acting would); stateless policies override it to do nothing.
+    fn observe(&mut self, obs: &Observation, rng: &mut Rng) {
+        let _ = self.act(obs, rng);
+    }
 }
 
 impl<P: Policy + ?Sized> Policy for Box<P> {
@@ -18,5 +24,8 @@ impl<P: Policy + ?Sized> Policy for Box<P> {
     }
     fn act(&mut self, obs: &Observation, rng: &mut Rng) -> Control {
         (**self).act(obs, rng)
+    }
+    fn observe(&mut self, obs: &Observation, rng: &mut Rng) {
+        (**self).observe(obs, rng)
     }
 }

@@ -1,0 +1,575 @@
+//! The high-level POMDP P_h^{t_s} of the paper: an action is a mode index; the mode's low-level
+//! policy then drives for `t_s` low-level steps (fewer if the episode ends), the step's reward
+//! is the sum of their rewards, and the observation is the low-level one.
+//!
+//! The wrapper is generic over the low-level environment ([`LowLevelEnv`]) and its modes
+//! ([`Mode`]): the driving scenarios ([`Env`] with any [`Policy`] per mode — learned branches
+//! or rule-based experts) and the 4-state MDP of the paper's Remark 1 ([`crate::remark`]) run
+//! on the same machinery and the same PPO.
+//!
+//! Every mode sees every low-level observation (inactive modes through [`Mode::observe`]), as
+//! in the scenarios' own mode switcher, so that experts' memories stay current; learned modes
+//! have none and skip it.
+
+use crate::low_level::{LowLevelModel, ModelError};
+use nearmiss_learn::ppo::{DiscreteVecEnv, Transition};
+use nearmiss_scenarios::rng::{episode_rng, Rng, Stream};
+use nearmiss_scenarios::{Env, EnvError, Observation, Policy, Scenario, SettingChoice};
+use rayon::prelude::*;
+use std::path::Path;
+use std::sync::Arc;
+
+/// One low-level step as the high level sees it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct LowLevelOutcome {
+    /// The step's reward.
+    pub reward: f64,
+    /// The episode ended (collision, destination, off the map).
+    pub terminated: bool,
+    /// The episode hit its horizon.
+    pub truncated: bool,
+}
+
+/// A low-level environment the high level can drive.
+pub trait LowLevelEnv: Send {
+    /// What the modes see.
+    type Observation;
+    /// What the modes output.
+    type Action;
+    /// Starts episode `episode` of `master_seed` and returns the generator the modes draw
+    /// from during it (derived from the same pair, so episodes do not depend on thread order).
+    fn reset_episode(&mut self, master_seed: u64, episode: u64) -> Rng;
+    /// The current observation.
+    fn observation(&self) -> &Self::Observation;
+    /// The current observation as the high-level policy's input vector.
+    fn values(&self) -> &[f32];
+    /// One low-level step.
+    fn step(&mut self, action: Self::Action) -> Result<LowLevelOutcome, EnvError>;
+}
+
+/// A low-level policy the high level can select.
+pub trait Mode<E: LowLevelEnv + ?Sized>: Send {
+    /// Called at the start of every episode.
+    fn reset(&mut self, rng: &mut Rng);
+    /// The action while this mode drives.
+    fn act(&mut self, obs: &E::Observation, rng: &mut Rng) -> E::Action;
+    /// Sees an observation while another mode drives.
+    fn observe(&mut self, obs: &E::Observation, rng: &mut Rng);
+}
+
+impl LowLevelEnv for Env {
+    type Observation = Observation;
+    type Action = nearmiss_sim::Control;
+
+    fn reset_episode(&mut self, master_seed: u64, episode: u64) -> Rng {
+        Env::reset_episode(self, master_seed, episode);
+        episode_rng(master_seed, self.scenario().name(), episode, Stream::Policy)
+    }
+    fn observation(&self) -> &Observation {
+        Env::observation(self)
+    }
+    fn values(&self) -> &[f32] {
+        &Env::observation(self).values
+    }
+    fn step(&mut self, action: Self::Action) -> Result<LowLevelOutcome, EnvError> {
+        let o = Env::step(self, action)?;
+        Ok(LowLevelOutcome {
+            reward: o.reward,
+            terminated: o.terminated,
+            truncated: o.truncated,
+        })
+    }
+}
+
+impl<P: Policy + ?Sized> Mode<Env> for P {
+    fn reset(&mut self, rng: &mut Rng) {
+        Policy::reset(self, rng)
+    }
+    fn act(&mut self, obs: &Observation, rng: &mut Rng) -> nearmiss_sim::Control {
+        Policy::act(self, obs, rng)
+    }
+    fn observe(&mut self, obs: &Observation, rng: &mut Rng) {
+        Policy::observe(self, obs, rng)
+    }
+}
+
+/// Why a high-level step failed.
+#[derive(Debug, thiserror::Error)]
+pub enum HighLevelError {
+    /// The mode index is not one of the modes.
+    #[error("mode {mode} is out of range: there are {count} modes (0..{count})")]
+    BadMode {
+        /// Given.
+        mode: usize,
+        /// Number of modes.
+        count: usize,
+    },
+    /// The low-level environment refused the step.
+    #[error(transparent)]
+    Env(#[from] EnvError),
+    /// The low-level model could not be loaded.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// The number of actions does not match the number of environments.
+    #[error("{given} actions for {envs} environments")]
+    ActionCount {
+        /// Given.
+        given: usize,
+        /// Environments.
+        envs: usize,
+    },
+}
+
+/// The result of one high-level step.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct HighLevelStep {
+    /// Sum of the low-level rewards.
+    pub reward: f64,
+    /// Low-level steps taken (`t_s`, or fewer when the episode ended).
+    pub low_level_steps: u32,
+    /// The episode ended (collision, destination, off the map).
+    pub terminated: bool,
+    /// The episode hit its horizon.
+    pub truncated: bool,
+}
+
+/// The high-level environment P_h^{t_s} over a low-level environment `E` and modes `M`.
+pub struct HighLevelEnv<E: LowLevelEnv, M: Mode<E>> {
+    env: E,
+    modes: Vec<M>,
+    decision_steps: u32,
+    rng: Rng,
+    done: bool,
+}
+
+impl<E: LowLevelEnv, M: Mode<E>> HighLevelEnv<E, M> {
+    /// Wraps `env`; every action runs one of `modes` for `decision_steps` (t_s ≥ 1) steps.
+    /// Call [`HighLevelEnv::reset_episode`] before stepping.
+    pub fn new(env: E, modes: Vec<M>, decision_steps: u32) -> Self {
+        assert!(!modes.is_empty(), "a high-level environment needs a mode");
+        Self {
+            env,
+            modes,
+            decision_steps: decision_steps.max(1),
+            rng: rand::SeedableRng::seed_from_u64(0),
+            done: true,
+        }
+    }
+
+    /// Number of modes (the size of the action space).
+    pub fn mode_count(&self) -> usize {
+        self.modes.len()
+    }
+
+    /// t_s: low-level steps per high-level step.
+    pub fn decision_steps(&self) -> u32 {
+        self.decision_steps
+    }
+
+    /// Starts episode `episode` of `master_seed`.
+    pub fn reset_episode(&mut self, master_seed: u64, episode: u64) -> &E::Observation {
+        self.rng = self.env.reset_episode(master_seed, episode);
+        for m in &mut self.modes {
+            m.reset(&mut self.rng);
+        }
+        self.done = false;
+        self.env.observation()
+    }
+
+    /// Runs mode `mode` for up to t_s low-level steps.
+    pub fn step(&mut self, mode: usize) -> Result<HighLevelStep, HighLevelError> {
+        self.step_observed(mode, |_| {})
+    }
+
+    /// [`HighLevelEnv::step`], calling `on_step` with the environment after every low-level
+    /// step (for recording trajectories).
+    pub fn step_observed(
+        &mut self,
+        mode: usize,
+        mut on_step: impl FnMut(&E),
+    ) -> Result<HighLevelStep, HighLevelError> {
+        let count = self.modes.len();
+        if mode >= count {
+            return Err(HighLevelError::BadMode { mode, count });
+        }
+        if self.done {
+            return Err(EnvError::EpisodeOver.into());
+        }
+        let mut out = HighLevelStep {
+            reward: 0.0,
+            low_level_steps: 0,
+            terminated: false,
+            truncated: false,
+        };
+        while out.low_level_steps < self.decision_steps {
+            let obs = self.env.observation();
+            let mut action = None;
+            for (i, m) in self.modes.iter_mut().enumerate() {
+                if i == mode {
+                    action = Some(m.act(obs, &mut self.rng));
+                } else {
+                    m.observe(obs, &mut self.rng);
+                }
+            }
+            let low = self.env.step(action.expect("mode < count"))?;
+            on_step(&self.env);
+            out.reward += low.reward;
+            out.low_level_steps += 1;
+            if low.terminated || low.truncated {
+                out.terminated = low.terminated;
+                out.truncated = low.truncated;
+                self.done = true;
+                break;
+            }
+        }
+        Ok(out)
+    }
+
+    /// The low-level environment (its observation, info and world).
+    pub fn low_level(&self) -> &E {
+        &self.env
+    }
+
+    /// Whether the episode has ended.
+    pub fn is_done(&self) -> bool {
+        self.done
+    }
+}
+
+/// The driving modes: the scenario's experts, or the branches of the low-level model trained
+/// into `low_level` (checked against the scenario).
+pub fn mode_policies(
+    scenario: &Arc<Scenario>,
+    low_level: Option<&Path>,
+) -> Result<Vec<Box<dyn Policy>>, HighLevelError> {
+    match low_level {
+        None => Ok((0..scenario.mode_count())
+            .map(|i| Box::new(scenario.expert(i)) as Box<dyn Policy>)
+            .collect()),
+        Some(dir) => {
+            let model = LowLevelModel::load(dir, scenario)?;
+            if model.card.branches.len() != scenario.mode_count() {
+                return Err(ModelError::Mismatch {
+                    path: dir.display().to_string(),
+                    message: format!(
+                        "the model has branches {:?}; the high level needs one per mode of the \
+                         scenario ({}) — train it without --plain",
+                        model.card.branches,
+                        scenario.mode_count()
+                    ),
+                }
+                .into());
+            }
+            Ok((0..model.card.branches.len())
+                .map(|b| Box::new(model.branch_policy(b)) as Box<dyn Policy>)
+                .collect())
+        }
+    }
+}
+
+/// The high-level environment of a driving scenario.
+pub type DrivingHighLevelEnv = HighLevelEnv<Env, Box<dyn Policy>>;
+
+/// A driving high-level environment over `modes`, deciding every `decision_steps` steps.
+pub fn driving_env(
+    scenario: &Arc<Scenario>,
+    choice: SettingChoice,
+    modes: Vec<Box<dyn Policy>>,
+    decision_steps: u32,
+) -> DrivingHighLevelEnv {
+    HighLevelEnv::new(
+        Env::new(Arc::clone(scenario), choice),
+        modes,
+        decision_steps,
+    )
+}
+
+struct Slot<E: LowLevelEnv, M: Mode<E>> {
+    env: HighLevelEnv<E, M>,
+    episode: u64,
+    outcome: Option<HighLevelStep>,
+    final_obs: Option<Vec<f32>>,
+}
+
+/// N high-level environments stepped together, in parallel, with automatic reset. Copy `i`
+/// plays episodes `i, i + N, i + 2N, …` of the master seed, so results do not depend on the
+/// number of threads. When a copy ends an episode, [`HighLevelVecEnv::final_observation`] keeps
+/// its last observation and [`HighLevelVecEnv::observations`] already holds the next episode's
+/// first one.
+pub struct HighLevelVecEnv<E: LowLevelEnv, M: Mode<E>> {
+    slots: Vec<Slot<E, M>>,
+    master_seed: u64,
+    obs_dim: usize,
+    obs: Vec<f32>,
+}
+
+impl<E: LowLevelEnv, M: Mode<E>> HighLevelVecEnv<E, M> {
+    /// `envs` (at least one), all with the same number of modes and observation length.
+    pub fn new(envs: Vec<HighLevelEnv<E, M>>) -> Self {
+        assert!(!envs.is_empty(), "a vectorised environment needs a copy");
+        let obs_dim = envs[0].low_level().values().len();
+        let n = envs.len();
+        Self {
+            slots: envs
+                .into_iter()
+                .enumerate()
+                .map(|(i, env)| Slot {
+                    env,
+                    episode: i as u64,
+                    outcome: None,
+                    final_obs: None,
+                })
+                .collect(),
+            master_seed: 0,
+            obs_dim,
+            obs: vec![0.0; n * obs_dim],
+        }
+    }
+
+    /// Number of copies.
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Whether there are no copies (never: construction needs one).
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+
+    /// Resets every copy: copy `i` starts episode `i` of `master_seed`.
+    pub fn reset(&mut self, master_seed: u64) -> &[f32] {
+        self.master_seed = master_seed;
+        self.slots.par_iter_mut().enumerate().for_each(|(i, s)| {
+            s.episode = i as u64;
+            s.outcome = None;
+            s.final_obs = None;
+            s.env.reset_episode(master_seed, s.episode);
+        });
+        self.gather();
+        &self.obs
+    }
+
+    /// Steps copy `i` with mode `modes[i]`; finished copies reset themselves.
+    pub fn step(&mut self, modes: &[usize]) -> Result<&[f32], HighLevelError> {
+        if modes.len() != self.slots.len() {
+            return Err(HighLevelError::ActionCount {
+                given: modes.len(),
+                envs: self.slots.len(),
+            });
+        }
+        let count = self.slots[0].env.mode_count();
+        if let Some(&mode) = modes.iter().find(|&&m| m >= count) {
+            return Err(HighLevelError::BadMode { mode, count });
+        }
+        let (seed, n) = (self.master_seed, self.slots.len() as u64);
+        self.slots
+            .par_iter_mut()
+            .zip(modes.par_iter())
+            .map(|(s, &m)| {
+                let out = s.env.step(m)?;
+                s.final_obs = None;
+                if out.terminated || out.truncated {
+                    s.final_obs = Some(s.env.low_level().values().to_vec());
+                    s.episode += n;
+                    s.env.reset_episode(seed, s.episode);
+                }
+                s.outcome = Some(out);
+                Ok(())
+            })
+            .collect::<Result<(), HighLevelError>>()?;
+        self.gather();
+        Ok(&self.obs)
+    }
+
+    fn gather(&mut self) {
+        let d = self.obs_dim;
+        for (i, s) in self.slots.iter().enumerate() {
+            self.obs[i * d..(i + 1) * d].copy_from_slice(s.env.low_level().values());
+        }
+    }
+
+    /// Observations, copy-major: `len() × observation_dim()`.
+    pub fn observations(&self) -> &[f32] {
+        &self.obs
+    }
+
+    /// Observation length.
+    pub fn observation_dim(&self) -> usize {
+        self.obs_dim
+    }
+
+    /// Number of modes.
+    pub fn mode_count(&self) -> usize {
+        self.slots[0].env.mode_count()
+    }
+
+    /// The last step's outcome of copy `i` (`None` right after reset).
+    pub fn outcome(&self, i: usize) -> Option<&HighLevelStep> {
+        self.slots[i].outcome.as_ref()
+    }
+
+    /// If copy `i`'s last step ended an episode, its final observation.
+    pub fn final_observation(&self, i: usize) -> Option<&[f32]> {
+        self.slots[i].final_obs.as_deref()
+    }
+
+    /// The episode index copy `i` is playing.
+    pub fn episode(&self, i: usize) -> u64 {
+        self.slots[i].episode
+    }
+
+    /// Copy `i` itself.
+    pub fn env(&self, i: usize) -> &HighLevelEnv<E, M> {
+        &self.slots[i].env
+    }
+}
+
+/// `n` copies of a driving scenario's high-level environment, modes made by `make_modes`.
+pub fn driving_vec_env(
+    scenario: &Arc<Scenario>,
+    choice: SettingChoice,
+    make_modes: impl Fn() -> Vec<Box<dyn Policy>>,
+    decision_steps: u32,
+    n: usize,
+) -> HighLevelVecEnv<Env, Box<dyn Policy>> {
+    HighLevelVecEnv::new(
+        (0..n.max(1))
+            .map(|_| driving_env(scenario, choice, make_modes(), decision_steps))
+            .collect(),
+    )
+}
+
+impl<E: LowLevelEnv, M: Mode<E>> DiscreteVecEnv for HighLevelVecEnv<E, M> {
+    type Error = HighLevelError;
+
+    fn num_envs(&self) -> usize {
+        self.len()
+    }
+    fn observation_dim(&self) -> usize {
+        self.obs_dim
+    }
+    fn action_count(&self) -> usize {
+        self.mode_count()
+    }
+    fn reset(&mut self, seed: u64) -> &[f32] {
+        HighLevelVecEnv::reset(self, seed)
+    }
+    fn step(&mut self, actions: &[usize], out: &mut [Transition]) -> Result<&[f32], Self::Error> {
+        HighLevelVecEnv::step(self, actions)?;
+        for (i, t) in out.iter_mut().enumerate() {
+            let o = self.slots[i].outcome.expect("stepped");
+            *t = Transition {
+                reward: o.reward,
+                terminated: o.terminated,
+                truncated: o.truncated,
+            };
+        }
+        Ok(&self.obs)
+    }
+    fn final_observation(&self, i: usize) -> Option<&[f32]> {
+        HighLevelVecEnv::final_observation(self, i)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nearmiss_scenarios::{run_episode, Scenario};
+
+    fn scenario(name: &str) -> Arc<Scenario> {
+        Arc::new(Scenario::builtin(name).unwrap().unwrap())
+    }
+
+    /// Keeping one mode throughout is the same episode as running that mode's switcher with a
+    /// constant choice: compare against the scenario's mode switcher fixed by a one-mode zone.
+    #[test]
+    fn constant_mode_sums_low_level_rewards_and_ends_with_the_episode() {
+        let s = scenario("halting-car");
+        let mut hl = driving_env(
+            &s,
+            SettingChoice::Mixed,
+            mode_policies(&s, None).unwrap(),
+            5,
+        );
+        hl.reset_episode(3, 7);
+        let (mut total, mut steps) = (0.0, 0);
+        loop {
+            let out = hl.step(1).unwrap();
+            total += out.reward;
+            steps += out.low_level_steps;
+            assert!(out.low_level_steps == 5 || out.terminated || out.truncated);
+            if out.terminated || out.truncated {
+                break;
+            }
+        }
+        assert!(matches!(
+            hl.step(0),
+            Err(HighLevelError::Env(EnvError::EpisodeOver))
+        ));
+        // The same episode through the low-level runner with a switcher that always picks the
+        // timid mode gives the same reward and length.
+        let mut env = Env::new(Arc::clone(&s), SettingChoice::Mixed);
+        let mut modes = mode_policies(&s, None).unwrap();
+        struct Fixed(Vec<Box<dyn Policy>>);
+        impl Policy for Fixed {
+            fn reset(&mut self, rng: &mut Rng) {
+                for m in &mut self.0 {
+                    Policy::reset(m, rng);
+                }
+            }
+            fn act(&mut self, obs: &Observation, rng: &mut Rng) -> nearmiss_sim::Control {
+                Policy::observe(&mut self.0[0], obs, rng);
+                Policy::act(&mut self.0[1], obs, rng)
+            }
+        }
+        let mut fixed = Fixed(std::mem::take(&mut modes));
+        let e = run_episode(&mut env, &mut fixed, 3, 7, |_| {}).unwrap();
+        assert_eq!(e.steps, steps);
+        assert!((e.reward - total).abs() < 1e-9, "{} vs {total}", e.reward);
+    }
+
+    #[test]
+    fn bad_mode_is_an_error() {
+        let s = scenario("merge");
+        let mut hl = driving_env(
+            &s,
+            SettingChoice::Mixed,
+            mode_policies(&s, None).unwrap(),
+            5,
+        );
+        hl.reset_episode(0, 0);
+        assert!(matches!(
+            hl.step(2),
+            Err(HighLevelError::BadMode { mode: 2, count: 2 })
+        ));
+        assert!(hl.step(0).is_ok(), "usable after the error");
+    }
+
+    fn rollout(threads: usize) -> Vec<f32> {
+        let s = scenario("cross-traffic");
+        let pool = rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap();
+        pool.install(|| {
+            let mut v = driving_vec_env(
+                &s,
+                SettingChoice::Mixed,
+                || mode_policies(&s, None).unwrap(),
+                5,
+                6,
+            );
+            let mut all = v.reset(11).to_vec();
+            for t in 0..200usize {
+                let modes: Vec<usize> = (0..6).map(|i| (i + t / 7) % 2).collect();
+                all.extend_from_slice(v.step(&modes).unwrap());
+            }
+            all
+        })
+    }
+
+    #[test]
+    fn vectorised_is_the_same_for_any_thread_count() {
+        assert_eq!(rollout(1), rollout(2));
+    }
+}

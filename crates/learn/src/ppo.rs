@@ -1,0 +1,1116 @@
+//! Proximal Policy Optimization for discrete actions, after CleanRL's `ppo.py`: vectorised
+//! environments, GAE, the clipped surrogate objective, a clipped value loss, an entropy bonus,
+//! advantage normalisation, minibatches and epochs, learning-rate annealing. Actor and critic are
+//! separate networks with two tanh hidden layers (the paper's high-level network) and CleanRL's
+//! orthogonal initialisation.
+//!
+//! Differences from CleanRL, each for a reason:
+//! - truncated episodes (time limits) bootstrap from the value of their final observation
+//!   instead of counting as terminal, since a time limit is not part of the task's state;
+//! - observations are standardised with running statistics (updated during rollouts, frozen
+//!   in the saved policy), since driving observations are in metres and m/s;
+//! - rewards are multiplied by `reward_scale`, so that a −100 collision does not swamp the value
+//!   loss;
+//! - gradient clipping is burn's per-parameter norm clipping, not one global norm.
+//!
+//! Rollouts run on a hand-written forward pass ([`PpoPolicy`]) copied from the burn networks
+//! after every update: the environments are stepped a few thousand times per update and burn's
+//! small-batch forward would dominate. Action sampling uses the trainer's seeded generator, so
+//! a run is a function of its seed (and of the environment, which must itself be
+//! deterministic).
+
+use crate::checkpoint::write_atomically;
+use crate::error::LearnError;
+use burn::module::Param;
+use burn::nn::Linear;
+use burn::optim::grad_clipping::GradientClippingConfig;
+use burn::optim::{AdamConfig, GradientsParams};
+use burn::prelude::*;
+use burn::store::{ModuleSnapshot, SafetensorsStore};
+use burn::tensor::activation::log_softmax;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+use std::time::Instant;
+
+/// One environment's step as the trainer sees it.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct Transition {
+    /// The reward.
+    pub reward: f64,
+    /// The episode ended in a terminal state.
+    pub terminated: bool,
+    /// The episode was cut off (time limit).
+    pub truncated: bool,
+}
+
+/// A batch of environments with a discrete action space and automatic reset.
+pub trait DiscreteVecEnv {
+    /// Why a step failed.
+    type Error: std::error::Error + Send + Sync + 'static;
+    /// Number of environments.
+    fn num_envs(&self) -> usize;
+    /// Observation length.
+    fn observation_dim(&self) -> usize;
+    /// Number of actions.
+    fn action_count(&self) -> usize;
+    /// Resets every environment; returns the observations (`num_envs × observation_dim`).
+    fn reset(&mut self, seed: u64) -> &[f32];
+    /// Steps environment `i` with `actions[i]`, writing its transition into `out[i]`; finished
+    /// environments reset themselves. Returns the new observations.
+    fn step(&mut self, actions: &[usize], out: &mut [Transition]) -> Result<&[f32], Self::Error>;
+    /// If environment `i`'s last step ended an episode, its final observation.
+    fn final_observation(&self, i: usize) -> Option<&[f32]>;
+}
+
+/// PPO's hyperparameters, with CleanRL's defaults where it has one.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PpoConfig {
+    /// Environment steps to train for.
+    pub total_timesteps: u64,
+    /// Steps per environment per rollout.
+    pub num_steps: usize,
+    /// Adam learning rate.
+    pub learning_rate: f64,
+    /// Anneal the learning rate linearly to 0.
+    pub anneal_lr: bool,
+    /// Discount.
+    pub gamma: f64,
+    /// GAE λ.
+    pub gae_lambda: f64,
+    /// Minibatches per epoch.
+    pub num_minibatches: usize,
+    /// Epochs per update.
+    pub update_epochs: usize,
+    /// Normalise advantages per minibatch.
+    pub norm_adv: bool,
+    /// Surrogate clipping coefficient.
+    pub clip_coef: f64,
+    /// Clip the value loss too.
+    pub clip_vloss: bool,
+    /// Entropy coefficient.
+    pub ent_coef: f64,
+    /// Value-loss coefficient.
+    pub vf_coef: f64,
+    /// Gradient norm limit (per parameter tensor).
+    pub max_grad_norm: f64,
+    /// Stop an update's epochs early when the approximate KL exceeds this.
+    pub target_kl: Option<f64>,
+    /// Width of both hidden layers.
+    pub hidden: usize,
+    /// Rewards are multiplied by this before learning (returns are reported unscaled).
+    pub reward_scale: f64,
+    /// Seed of initialisation, sampling and minibatch order.
+    pub seed: u64,
+}
+
+impl Default for PpoConfig {
+    fn default() -> Self {
+        Self {
+            total_timesteps: 200_000,
+            num_steps: 128,
+            learning_rate: 2.5e-4,
+            anneal_lr: true,
+            gamma: 0.99,
+            gae_lambda: 0.95,
+            num_minibatches: 4,
+            update_epochs: 4,
+            norm_adv: true,
+            clip_coef: 0.2,
+            clip_vloss: true,
+            ent_coef: 0.01,
+            vf_coef: 0.5,
+            max_grad_norm: 0.5,
+            target_kl: None,
+            hidden: 64,
+            reward_scale: 0.01,
+            seed: 1,
+        }
+    }
+}
+
+/// What one update logs (the quantities people debug PPO with).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct UpdateLog {
+    /// Update index, from 1.
+    pub update: usize,
+    /// Environment steps so far.
+    pub global_step: u64,
+    /// Mean return of the episodes that ended during this rollout (NaN if none).
+    pub episodic_return: f64,
+    /// Their mean length, in environment steps.
+    pub episodic_length: f64,
+    /// Episodes that ended during this rollout.
+    pub episodes: usize,
+    /// Learning rate used.
+    pub learning_rate: f64,
+    /// Clipped surrogate loss (last minibatch mean over the update).
+    pub policy_loss: f64,
+    /// Value loss.
+    pub value_loss: f64,
+    /// Policy entropy, nats.
+    pub entropy: f64,
+    /// Approximate KL divergence between the old and new policy (k3 estimator).
+    pub approx_kl: f64,
+    /// Fraction of samples whose ratio was clipped.
+    pub clip_fraction: f64,
+    /// Explained variance of the value function on the rollout.
+    pub explained_variance: f64,
+    /// Environment steps per second of this update (rollout and learning).
+    pub steps_per_second: f64,
+}
+
+impl UpdateLog {
+    /// The CSV header matching [`UpdateLog::csv_row`].
+    pub const CSV_HEADER: &'static str = "update,global_step,episodic_return,episodic_length,episodes,learning_rate,policy_loss,value_loss,entropy,approx_kl,clip_fraction,explained_variance,steps_per_second";
+
+    /// One CSV row.
+    pub fn csv_row(&self) -> String {
+        format!(
+            "{},{},{},{},{},{},{},{},{},{},{},{},{}",
+            self.update,
+            self.global_step,
+            self.episodic_return,
+            self.episodic_length,
+            self.episodes,
+            self.learning_rate,
+            self.policy_loss,
+            self.value_loss,
+            self.entropy,
+            self.approx_kl,
+            self.clip_fraction,
+            self.explained_variance,
+            self.steps_per_second
+        )
+    }
+}
+
+/// The actor and the critic.
+#[derive(Module, Debug)]
+pub struct ActorCritic {
+    actor: [Linear; 3],
+    critic: [Linear; 3],
+}
+
+impl ActorCritic {
+    /// Fresh networks with CleanRL's orthogonal initialisation (gain √2 for hidden layers,
+    /// 0.01 for the actor's output, 1 for the critic's; zero biases), drawn from `seed`.
+    pub fn new(inputs: usize, hidden: usize, actions: usize, seed: u64, device: &Device) -> Self {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut layer = |i, o, gain| orthogonal_linear(i, o, gain, &mut rng, device);
+        let s2 = std::f64::consts::SQRT_2;
+        let actor = [
+            layer(inputs, hidden, s2),
+            layer(hidden, hidden, s2),
+            layer(hidden, actions, 0.01),
+        ];
+        let critic = [
+            layer(inputs, hidden, s2),
+            layer(hidden, hidden, s2),
+            layer(hidden, 1, 1.0),
+        ];
+        Self { actor, critic }
+    }
+
+    fn mlp(layers: &[Linear; 3], x: Tensor<2>) -> Tensor<2> {
+        let h = layers[0].forward(x).tanh();
+        let h = layers[1].forward(h).tanh();
+        layers[2].forward(h)
+    }
+
+    /// Action logits `[batch, actions]` for normalised observations `[batch, inputs]`.
+    pub fn logits(&self, x: Tensor<2>) -> Tensor<2> {
+        Self::mlp(&self.actor, x)
+    }
+
+    /// State values `[batch, 1]`.
+    pub fn value(&self, x: Tensor<2>) -> Tensor<2> {
+        Self::mlp(&self.critic, x)
+    }
+}
+
+/// A dense layer with orthogonal weights (scaled by `gain`) and zero biases.
+fn orthogonal_linear(
+    inputs: usize,
+    outputs: usize,
+    gain: f64,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Linear {
+    let w = orthogonal(inputs, outputs, gain, rng);
+    Linear {
+        weight: Param::from_tensor(Tensor::<2>::from_data(
+            TensorData::new(w, [inputs, outputs]),
+            device,
+        )),
+        bias: Some(Param::from_tensor(Tensor::<1>::zeros([outputs], device))),
+    }
+}
+
+/// A `rows × cols` row-major matrix whose columns (if rows ≥ cols) or rows are orthonormal,
+/// times `gain`: Gram–Schmidt on standard normal draws.
+fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
+    let (long, short) = (rows.max(cols), rows.min(cols));
+    // `short` vectors of length `long`, made orthonormal.
+    let mut v: Vec<Vec<f64>> = (0..short)
+        .map(|_| (0..long).map(|_| standard_normal(rng)).collect())
+        .collect();
+    for i in 0..short {
+        for j in 0..i {
+            let d: f64 = (0..long).map(|k| v[i][k] * v[j][k]).sum();
+            for k in 0..long {
+                v[i][k] -= d * v[j][k];
+            }
+        }
+        let n = v[i].iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
+        v[i].iter_mut().for_each(|x| *x /= n);
+    }
+    let mut m = vec![0f32; rows * cols];
+    for r in 0..rows {
+        for c in 0..cols {
+            let x = if rows >= cols { v[c][r] } else { v[r][c] };
+            m[r * cols + c] = (gain * x) as f32;
+        }
+    }
+    m
+}
+
+fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
+    // Box–Muller; 1 − u keeps the logarithm finite.
+    let u: f64 = 1.0 - rng.random::<f64>();
+    let v: f64 = rng.random::<f64>();
+    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
+}
+
+/// Running mean and variance of observations (Welford, merged per batch).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunningNormalizer {
+    /// Mean per component.
+    pub mean: Vec<f64>,
+    /// Variance per component.
+    pub var: Vec<f64>,
+    /// Samples seen (starts at a small positive count, as in Gymnasium's wrapper).
+    pub count: f64,
+}
+
+impl RunningNormalizer {
+    fn new(d: usize) -> Self {
+        Self {
+            mean: vec![0.0; d],
+            var: vec![1.0; d],
+            count: 1e-4,
+        }
+    }
+
+    fn update(&mut self, batch: &[f32]) {
+        let d = self.mean.len();
+        let n = (batch.len() / d) as f64;
+        if n == 0.0 {
+            return;
+        }
+        for k in 0..d {
+            let col = batch.iter().skip(k).step_by(d).map(|&x| x as f64);
+            let bm = col.clone().sum::<f64>() / n;
+            let bv = col.map(|x| (x - bm) * (x - bm)).sum::<f64>() / n;
+            let delta = bm - self.mean[k];
+            let total = self.count + n;
+            let m2 = self.var[k] * self.count + bv * n + delta * delta * self.count * n / total;
+            self.mean[k] += delta * n / total;
+            self.var[k] = m2 / total;
+        }
+        self.count += n;
+    }
+
+    /// Standardises `row` in place, clipped to ±10.
+    pub fn apply(&self, row: &mut [f32]) {
+        for (k, x) in row.iter_mut().enumerate() {
+            let z = (*x as f64 - self.mean[k]) / (self.var[k] + 1e-8).sqrt();
+            *x = z.clamp(-10.0, 10.0) as f32;
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+struct Dense {
+    inputs: usize,
+    outputs: usize,
+    weight: Vec<f32>,
+    bias: Vec<f32>,
+}
+
+impl Dense {
+    fn from_linear(l: &Linear) -> Self {
+        let [inputs, outputs] = l.weight.val().dims();
+        let data = |t: Tensor<1>| t.into_data().try_to_vec::<f32>().unwrap_or_default();
+        Self {
+            inputs,
+            outputs,
+            weight: data(l.weight.val().reshape([inputs * outputs])),
+            bias: l
+                .bias
+                .as_ref()
+                .map_or(vec![0.0; outputs], |b| data(b.val())),
+        }
+    }
+
+    fn apply(&self, x: &[f32], out: &mut Vec<f32>, tanh: bool) {
+        out.clear();
+        out.extend_from_slice(&self.bias);
+        for (i, &xi) in x.iter().enumerate() {
+            let row = &self.weight[i * self.outputs..(i + 1) * self.outputs];
+            for (o, w) in out.iter_mut().zip(row) {
+                *o += xi * w;
+            }
+        }
+        if tanh {
+            out.iter_mut().for_each(|o| *o = o.tanh());
+        }
+    }
+}
+
+/// A trained (or in-training) PPO policy as plain arrays: the observation normaliser, the
+/// actor and the critic. Cheap to clone; acting allocates nothing after the first call.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct PpoPolicy {
+    /// Observation statistics (frozen).
+    pub normalizer: RunningNormalizer,
+    actor: Vec<Dense>,
+    critic: Vec<Dense>,
+    #[serde(skip)]
+    scratch: Scratch,
+}
+
+#[derive(Clone, Debug, Default)]
+struct Scratch {
+    x: Vec<f32>,
+    a: Vec<f32>,
+    b: Vec<f32>,
+}
+
+/// Scratch buffers are not part of a policy's identity.
+impl PartialEq for Scratch {
+    fn eq(&self, _: &Self) -> bool {
+        true
+    }
+}
+
+impl PpoPolicy {
+    fn from_networks(net: &ActorCritic, normalizer: &RunningNormalizer) -> Self {
+        Self {
+            normalizer: normalizer.clone(),
+            actor: net.actor.iter().map(Dense::from_linear).collect(),
+            critic: net.critic.iter().map(Dense::from_linear).collect(),
+            scratch: Scratch::default(),
+        }
+    }
+
+    /// Observation length.
+    pub fn inputs(&self) -> usize {
+        self.normalizer.mean.len()
+    }
+
+    /// Number of actions.
+    pub fn action_count(&self) -> usize {
+        self.actor.last().map_or(0, |d| d.outputs)
+    }
+
+    fn run(layers: &[Dense], s: &mut Scratch) {
+        let n = layers.len();
+        for (i, l) in layers.iter().enumerate() {
+            let input = if i == 0 { &s.x } else { &s.a };
+            l.apply(input, &mut s.b, i + 1 < n);
+            std::mem::swap(&mut s.a, &mut s.b);
+        }
+    }
+
+    fn normalise(&mut self, obs: &[f32]) {
+        self.scratch.x.clear();
+        self.scratch.x.extend_from_slice(obs);
+        self.normalizer.apply(&mut self.scratch.x);
+    }
+
+    /// Action probabilities for a raw observation.
+    pub fn probabilities(&mut self, obs: &[f32]) -> Vec<f32> {
+        self.normalise(obs);
+        Self::run(&self.actor, &mut self.scratch);
+        softmax(&self.scratch.a)
+    }
+
+    /// The state value (in scaled reward units) of a raw observation.
+    pub fn value(&mut self, obs: &[f32]) -> f32 {
+        self.normalise(obs);
+        Self::run(&self.critic, &mut self.scratch);
+        self.scratch.a[0]
+    }
+
+    /// The most probable action (deterministic evaluation).
+    pub fn greedy(&mut self, obs: &[f32]) -> usize {
+        self.normalise(obs);
+        Self::run(&self.actor, &mut self.scratch);
+        argmax(&self.scratch.a)
+    }
+
+    /// An action sampled from the policy with `u` ∈ [0, 1), and its log-probability.
+    pub fn sample(&mut self, obs: &[f32], u: f64) -> (usize, f32) {
+        let p = self.probabilities(obs);
+        let mut acc = 0.0f64;
+        let mut choice = p.len() - 1;
+        for (i, &pi) in p.iter().enumerate() {
+            acc += pi as f64;
+            if u < acc {
+                choice = i;
+                break;
+            }
+        }
+        (choice, p[choice].max(1e-30).ln())
+    }
+
+    /// The policy as JSON bytes (the weights are small).
+    pub fn to_json(&self) -> Vec<u8> {
+        serde_json::to_vec(self).unwrap_or_default()
+    }
+
+    /// Reads a policy written by [`PpoPolicy::to_json`], checking its shapes.
+    pub fn from_json(bytes: &[u8], path: &str) -> Result<Self, LearnError> {
+        let p: PpoPolicy = serde_json::from_slice(bytes).map_err(|e| LearnError::Mismatch {
+            path: path.into(),
+            message: format!("not a PPO policy: {e}"),
+        })?;
+        let d = p.normalizer.mean.len();
+        let chain_ok = |layers: &[Dense], out: usize| {
+            layers.len() == 3
+                && layers[0].inputs == d
+                && layers.windows(2).all(|w| w[0].outputs == w[1].inputs)
+                && layers.iter().all(|l| {
+                    l.weight.len() == l.inputs * l.outputs
+                        && l.bias.len() == l.outputs
+                        && l.weight.iter().chain(&l.bias).all(|x| x.is_finite())
+                })
+                && (out == 0 || layers[2].outputs == out)
+        };
+        if p.normalizer.var.len() != d || !chain_ok(&p.actor, 0) || !chain_ok(&p.critic, 1) {
+            return Err(LearnError::Mismatch {
+                path: path.into(),
+                message: "the policy's layers do not fit together (corrupt file?)".into(),
+            });
+        }
+        Ok(p)
+    }
+}
+
+fn softmax(z: &[f32]) -> Vec<f32> {
+    let m = z.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let e: Vec<f32> = z.iter().map(|&x| (x - m).exp()).collect();
+    let s: f32 = e.iter().sum();
+    e.into_iter().map(|x| x / s).collect()
+}
+
+fn argmax(z: &[f32]) -> usize {
+    let mut best = 0;
+    for (i, &x) in z.iter().enumerate() {
+        if x > z[best] {
+            best = i;
+        }
+    }
+    best
+}
+
+/// Where checkpoints go and whether to resume from them.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct PpoCheckpointing<'a> {
+    /// Directory of `ppo-checkpoint.json` / `.safetensors` (none: no checkpoints).
+    pub dir: Option<&'a Path>,
+    /// Continue from the checkpoint in `dir`.
+    pub resume: bool,
+    /// Checkpoint every this many updates (0: only at the end).
+    pub every: usize,
+}
+
+#[derive(Serialize, Deserialize)]
+struct PpoCheckpointMeta {
+    format: String,
+    config: PpoConfig,
+    inputs: usize,
+    actions: usize,
+    update: usize,
+    global_step: u64,
+    normalizer: RunningNormalizer,
+    log: Vec<UpdateLog>,
+}
+
+const CHECKPOINT_FORMAT: &str = "nearmiss-ppo-checkpoint-1";
+
+/// The result of training.
+#[derive(Clone, Debug)]
+pub struct PpoTrained {
+    /// The final policy.
+    pub policy: PpoPolicy,
+    /// One entry per update (including those before a resume).
+    pub log: Vec<UpdateLog>,
+}
+
+fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> LearnError + '_ {
+    move |source| LearnError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+fn save_checkpoint(
+    dir: &Path,
+    net: &ActorCritic,
+    meta: &PpoCheckpointMeta,
+) -> Result<(), LearnError> {
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let mut store = SafetensorsStore::from_bytes(None);
+    net.save_into(&mut store)
+        .map_err(|e| LearnError::Mismatch {
+            path: "<memory>".into(),
+            message: e.to_string(),
+        })?;
+    let bytes = store.get_bytes().map_err(|e| LearnError::Mismatch {
+        path: "<memory>".into(),
+        message: e.to_string(),
+    })?;
+    write_atomically(&dir.join("ppo-checkpoint.safetensors"), &bytes)?;
+    let json = serde_json::to_vec_pretty(meta).unwrap_or_default();
+    // The metadata last: a checkpoint is only ever seen whole.
+    write_atomically(&dir.join("ppo-checkpoint.json"), &json)
+}
+
+fn load_checkpoint(
+    dir: &Path,
+    net: ActorCritic,
+    config: &PpoConfig,
+    inputs: usize,
+    actions: usize,
+) -> Result<(ActorCritic, PpoCheckpointMeta), LearnError> {
+    let mpath = dir.join("ppo-checkpoint.json");
+    let p = mpath.display().to_string();
+    let bytes = std::fs::read(&mpath).map_err(io_err(&mpath))?;
+    let meta: PpoCheckpointMeta =
+        serde_json::from_slice(&bytes).map_err(|e| LearnError::Mismatch {
+            path: p.clone(),
+            message: format!("not a PPO checkpoint: {e}"),
+        })?;
+    let refuse = |message: String| LearnError::Mismatch {
+        path: p.clone(),
+        message,
+    };
+    if meta.format != CHECKPOINT_FORMAT {
+        return Err(refuse(format!("unknown format {:?}", meta.format)));
+    }
+    if meta.inputs != inputs || meta.actions != actions {
+        return Err(refuse(format!(
+            "the checkpoint is for {} inputs and {} actions, the environment has {inputs} and {actions}",
+            meta.inputs, meta.actions
+        )));
+    }
+    let mut same = meta.config.clone();
+    same.total_timesteps = config.total_timesteps;
+    if &same != config {
+        return Err(refuse(
+            "the checkpoint was made with other hyperparameters (only the total timesteps may change on resume)"
+                .into(),
+        ));
+    }
+    let wpath = dir.join("ppo-checkpoint.safetensors");
+    let weights = std::fs::read(&wpath).map_err(io_err(&wpath))?;
+    let mut store = SafetensorsStore::from_bytes(Some(weights));
+    let mut net = net;
+    let applied = net
+        .load_from(&mut store)
+        .map_err(|e| LearnError::Mismatch {
+            path: wpath.display().to_string(),
+            message: e.to_string(),
+        })?;
+    if !applied.is_success() {
+        return Err(LearnError::Mismatch {
+            path: wpath.display().to_string(),
+            message: format!("the weights do not fit the networks: {applied}"),
+        });
+    }
+    Ok((net, meta))
+}
+
+/// Trains a policy on `env` with PPO; `on_update` sees every update's log.
+///
+/// With checkpointing, the networks, the observation statistics and the log are saved every
+/// `every` updates and at the end; `resume` continues from them (Adam's moments restart and the
+/// environments begin fresh episodes, so a resumed run is close to, not identical with, an
+/// uninterrupted one).
+pub fn train<E: DiscreteVecEnv>(
+    env: &mut E,
+    config: &PpoConfig,
+    device: &Device,
+    checkpoints: PpoCheckpointing<'_>,
+    mut on_update: impl FnMut(&UpdateLog),
+) -> Result<PpoTrained, LearnError> {
+    let (n, d, na) = (env.num_envs(), env.observation_dim(), env.action_count());
+    if n == 0 || d == 0 || na < 2 {
+        return Err(LearnError::Data(format!(
+            "PPO needs at least one environment, a non-empty observation and two actions \
+             (got {n} environments, {d} components, {na} actions)"
+        )));
+    }
+    let steps = config.num_steps.max(1);
+    let batch = n * steps;
+    let minibatch = (batch / config.num_minibatches.max(1)).max(1);
+    let num_updates = (config.total_timesteps / batch as u64).max(1) as usize;
+    let device = device.clone().autodiff();
+    let mut net = ActorCritic::new(d, config.hidden, na, config.seed, &device);
+    let mut normalizer = RunningNormalizer::new(d);
+    let mut log: Vec<UpdateLog> = Vec::new();
+    let mut first_update = 1;
+    let mut global_step = 0u64;
+    if checkpoints.resume {
+        let dir = checkpoints
+            .dir
+            .ok_or_else(|| LearnError::Data("resuming needs a checkpoint directory".into()))?;
+        let (loaded, meta) = load_checkpoint(dir, net, config, d, na)?;
+        net = loaded;
+        normalizer = meta.normalizer;
+        log = meta.log;
+        first_update = meta.update + 1;
+        global_step = meta.global_step;
+    }
+    let clipping = GradientClippingConfig::Norm(config.max_grad_norm as f32);
+    let mut optim = AdamConfig::new().with_grad_clipping(Some(clipping)).init();
+    let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5050_4f5f_7365_6564);
+    rng.set_stream(first_update as u64);
+
+    // Rollout storage, step-major: index t·n + i.
+    let mut obs_buf = vec![0f32; batch * d];
+    let mut actions = vec![0usize; batch];
+    let mut logprobs = vec![0f32; batch];
+    let mut rewards = vec![0f64; batch];
+    let mut dones = vec![false; batch];
+    let mut values = vec![0f32; batch];
+    let mut trans = vec![Transition::default(); n];
+    let mut step_actions = vec![0usize; n];
+    let mut ep_return = vec![0f64; n];
+    let mut ep_length = vec![0u64; n];
+    let env_seed = config.seed.wrapping_add(first_update as u64 - 1);
+    let mut next_obs = env.reset(env_seed).to_vec();
+    let mut next_done = vec![false; n];
+    let mut row = vec![0f32; d];
+
+    for update in first_update..=num_updates {
+        let start = Instant::now();
+        let frac = 1.0 - (update - 1) as f64 / num_updates as f64;
+        let lr = if config.anneal_lr {
+            frac * config.learning_rate
+        } else {
+            config.learning_rate
+        };
+        let mut policy = PpoPolicy::from_networks(&net, &normalizer);
+        let (mut finished_returns, mut finished_lengths) = (Vec::new(), Vec::new());
+        for t in 0..steps {
+            normalizer.update(&next_obs);
+            policy.normalizer = normalizer.clone();
+            for i in 0..n {
+                let k = t * n + i;
+                let o = &next_obs[i * d..(i + 1) * d];
+                row.copy_from_slice(o);
+                normalizer.apply(&mut row);
+                obs_buf[k * d..(k + 1) * d].copy_from_slice(&row);
+                let (a, lp) = policy.sample(o, rng.random::<f64>());
+                values[k] = policy.value(o);
+                actions[k] = a;
+                logprobs[k] = lp;
+                dones[k] = next_done[i];
+                step_actions[i] = a;
+            }
+            let obs = env
+                .step(&step_actions, &mut trans)
+                .map_err(|e| LearnError::Data(format!("environment step failed: {e}")))?;
+            next_obs.copy_from_slice(obs);
+            global_step += n as u64;
+            for i in 0..n {
+                let tr = trans[i];
+                let k = t * n + i;
+                let mut r = tr.reward * config.reward_scale;
+                ep_return[i] += tr.reward;
+                ep_length[i] += 1;
+                if tr.truncated && !tr.terminated {
+                    if let Some(f) = env.final_observation(i) {
+                        r += config.gamma * policy.value(f) as f64;
+                    }
+                }
+                rewards[k] = r;
+                next_done[i] = tr.terminated || tr.truncated;
+                if next_done[i] {
+                    finished_returns.push(ep_return[i]);
+                    finished_lengths.push(ep_length[i] as f64);
+                    ep_return[i] = 0.0;
+                    ep_length[i] = 0;
+                }
+            }
+        }
+        // GAE, backwards; `dones[k]` says the observation at k began a new episode.
+        let mut advantages = vec![0f64; batch];
+        let mut last = vec![0f64; n];
+        for t in (0..steps).rev() {
+            for i in 0..n {
+                let k = t * n + i;
+                let (next_nonterminal, next_value) = if t + 1 == steps {
+                    let nv = policy.value(&next_obs[i * d..(i + 1) * d]) as f64;
+                    (if next_done[i] { 0.0 } else { 1.0 }, nv)
+                } else {
+                    let k1 = (t + 1) * n + i;
+                    (if dones[k1] { 0.0 } else { 1.0 }, values[k1] as f64)
+                };
+                let delta =
+                    rewards[k] + config.gamma * next_value * next_nonterminal - values[k] as f64;
+                last[i] = delta + config.gamma * config.gae_lambda * next_nonterminal * last[i];
+                advantages[k] = last[i];
+            }
+        }
+        let returns: Vec<f64> = advantages
+            .iter()
+            .zip(&values)
+            .map(|(a, &v)| a + v as f64)
+            .collect();
+
+        // Learning.
+        let mut order: Vec<usize> = (0..batch).collect();
+        let (mut pg_l, mut v_l, mut ent_l, mut kl, mut clipfracs) =
+            (0.0, 0.0, 0.0, 0.0, Vec::new());
+        'epochs: for _ in 0..config.update_epochs {
+            shuffle(&mut order, &mut rng);
+            for mb in order.chunks(minibatch) {
+                let m = mb.len();
+                let mut bx = Vec::with_capacity(m * d);
+                let mut onehot = vec![0f32; m * na];
+                let (mut old_lp, mut adv, mut ret, mut old_v) = (
+                    Vec::with_capacity(m),
+                    Vec::with_capacity(m),
+                    Vec::with_capacity(m),
+                    Vec::with_capacity(m),
+                );
+                for (j, &k) in mb.iter().enumerate() {
+                    bx.extend_from_slice(&obs_buf[k * d..(k + 1) * d]);
+                    onehot[j * na + actions[k]] = 1.0;
+                    old_lp.push(logprobs[k]);
+                    adv.push(advantages[k] as f32);
+                    ret.push(returns[k] as f32);
+                    old_v.push(values[k]);
+                }
+                if config.norm_adv && m > 1 {
+                    let mean = adv.iter().sum::<f32>() / m as f32;
+                    let sd = (adv.iter().map(|a| (a - mean) * (a - mean)).sum::<f32>()
+                        / (m - 1) as f32)
+                        .sqrt();
+                    adv.iter_mut().for_each(|a| *a = (*a - mean) / (sd + 1e-8));
+                }
+                let col = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [m, 1]), &device);
+                let x = Tensor::<2>::from_data(TensorData::new(bx, [m, d]), &device);
+                let oh = Tensor::<2>::from_data(TensorData::new(onehot, [m, na]), &device);
+                let (old_lp, adv, ret, old_v) = (col(old_lp), col(adv), col(ret), col(old_v));
+
+                let logp_all = log_softmax(net.logits(x.clone()), 1);
+                let new_lp = (logp_all.clone() * oh).sum_dim(1);
+                let entropy = (logp_all.clone().exp() * logp_all).sum_dim(1).neg().mean();
+                let logratio = new_lp - old_lp;
+                let ratio = logratio.clone().exp();
+                {
+                    let lr_v = logratio.clone().detach().into_data().try_to_vec::<f32>();
+                    let r_v = ratio.clone().detach().into_data().try_to_vec::<f32>();
+                    if let (Ok(lr_v), Ok(r_v)) = (lr_v, r_v) {
+                        kl = lr_v
+                            .iter()
+                            .zip(&r_v)
+                            .map(|(l, r)| ((r - 1.0) - l) as f64)
+                            .sum::<f64>()
+                            / m as f64;
+                        let clipped = r_v
+                            .iter()
+                            .filter(|r| ((**r as f64) - 1.0).abs() > config.clip_coef)
+                            .count();
+                        clipfracs.push(clipped as f64 / m as f64);
+                    }
+                }
+                let c = config.clip_coef as f32;
+                let pg1 = adv.clone().neg() * ratio.clone();
+                let pg2 = adv.neg() * ratio.clamp(1.0 - c, 1.0 + c);
+                let pg_loss = pg1.max_pair(pg2).mean();
+                let new_v = net.value(x);
+                let v_loss = if config.clip_vloss {
+                    let unclipped = (new_v.clone() - ret.clone()).square();
+                    let clipped_v = old_v.clone() + (new_v - old_v).clamp(-c, c);
+                    let clipped = (clipped_v - ret).square();
+                    unclipped.max_pair(clipped).mean() * 0.5
+                } else {
+                    (new_v - ret).square().mean() * 0.5
+                };
+                let loss = pg_loss.clone() - entropy.clone() * config.ent_coef as f32
+                    + v_loss.clone() * config.vf_coef as f32;
+                let scalar = |t: Tensor<1>| t.into_scalar::<f32>() as f64;
+                pg_l = scalar(pg_loss);
+                v_l = scalar(v_loss);
+                ent_l = scalar(entropy);
+                let total = loss.clone().detach().into_scalar::<f32>();
+                if !total.is_finite() {
+                    return Err(LearnError::Diverged { epoch: update });
+                }
+                let grads = GradientsParams::from_grads(loss.backward(), &net);
+                net = optim.step(lr, net, grads);
+            }
+            if config.target_kl.is_some_and(|t| kl > t) {
+                break 'epochs;
+            }
+        }
+        let explained_variance = {
+            let y: Vec<f64> = returns.clone();
+            let mean = y.iter().sum::<f64>() / batch as f64;
+            let var_y = y.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / batch as f64;
+            let resid: Vec<f64> = y.iter().zip(&values).map(|(r, &v)| r - v as f64).collect();
+            let rm = resid.iter().sum::<f64>() / batch as f64;
+            let var_r = resid.iter().map(|v| (v - rm).powi(2)).sum::<f64>() / batch as f64;
+            if var_y == 0.0 {
+                f64::NAN
+            } else {
+                1.0 - var_r / var_y
+            }
+        };
+        let mean = |v: &[f64]| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        let entry = UpdateLog {
+            update,
+            global_step,
+            episodic_return: mean(&finished_returns),
+            episodic_length: mean(&finished_lengths),
+            episodes: finished_returns.len(),
+            learning_rate: lr,
+            policy_loss: pg_l,
+            value_loss: v_l,
+            entropy: ent_l,
+            approx_kl: kl,
+            clip_fraction: mean(&clipfracs),
+            explained_variance,
+            steps_per_second: batch as f64 / start.elapsed().as_secs_f64(),
+        };
+        on_update(&entry);
+        log.push(entry);
+        if let Some(dir) = checkpoints.dir {
+            let due = checkpoints.every > 0 && update % checkpoints.every == 0;
+            if due || update == num_updates {
+                let meta = PpoCheckpointMeta {
+                    format: CHECKPOINT_FORMAT.into(),
+                    config: config.clone(),
+                    inputs: d,
+                    actions: na,
+                    update,
+                    global_step,
+                    normalizer: normalizer.clone(),
+                    log: log.clone(),
+                };
+                save_checkpoint(dir, &net, &meta)?;
+            }
+        }
+    }
+    Ok(PpoTrained {
+        policy: PpoPolicy::from_networks(&net, &normalizer),
+        log,
+    })
+}
+
+fn shuffle(v: &mut [usize], rng: &mut ChaCha8Rng) {
+    for i in (1..v.len()).rev() {
+        let j = rng.random_range(0..=i);
+        v.swap(i, j);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A contextual bandit: the observation says which action pays.
+    struct Bandit {
+        n: usize,
+        obs: Vec<f32>,
+        rng: ChaCha8Rng,
+    }
+
+    impl Bandit {
+        fn new(n: usize) -> Self {
+            Self {
+                n,
+                obs: vec![0.0; n],
+                rng: ChaCha8Rng::seed_from_u64(0),
+            }
+        }
+        fn draw(&mut self) {
+            for o in &mut self.obs {
+                *o = if self.rng.random::<bool>() { 1.0 } else { -1.0 };
+            }
+        }
+    }
+
+    #[derive(Debug, thiserror::Error)]
+    #[error("never")]
+    struct Never;
+
+    impl DiscreteVecEnv for Bandit {
+        type Error = Never;
+        fn num_envs(&self) -> usize {
+            self.n
+        }
+        fn observation_dim(&self) -> usize {
+            1
+        }
+        fn action_count(&self) -> usize {
+            2
+        }
+        fn reset(&mut self, seed: u64) -> &[f32] {
+            self.rng = ChaCha8Rng::seed_from_u64(seed);
+            self.draw();
+            &self.obs
+        }
+        fn step(&mut self, a: &[usize], out: &mut [Transition]) -> Result<&[f32], Never> {
+            for i in 0..self.n {
+                let good = if self.obs[i] > 0.0 { 1 } else { 0 };
+                out[i] = Transition {
+                    reward: if a[i] == good { 1.0 } else { -1.0 },
+                    terminated: true,
+                    truncated: false,
+                };
+            }
+            self.draw();
+            Ok(&self.obs)
+        }
+        fn final_observation(&self, _i: usize) -> Option<&[f32]> {
+            None
+        }
+    }
+
+    fn config() -> PpoConfig {
+        PpoConfig {
+            total_timesteps: 8 * 64 * 25,
+            num_steps: 64,
+            learning_rate: 3e-3,
+            reward_scale: 1.0,
+            ..PpoConfig::default()
+        }
+    }
+
+    #[test]
+    fn learns_a_contextual_bandit() {
+        let mut env = Bandit::new(8);
+        let t = train(
+            &mut env,
+            &config(),
+            &Device::flex(),
+            Default::default(),
+            |_| {},
+        )
+        .unwrap();
+        let mut p = t.policy;
+        assert_eq!(p.greedy(&[1.0]), 1);
+        assert_eq!(p.greedy(&[-1.0]), 0);
+        let last = t.log.last().unwrap();
+        assert!(last.episodic_return > 0.8, "{last:?}");
+        assert!(t.log.iter().all(|l| l.approx_kl.is_finite()));
+    }
+
+    #[test]
+    fn deterministic_for_a_seed() {
+        let run = || {
+            let mut env = Bandit::new(4);
+            let c = PpoConfig {
+                total_timesteps: 4 * 64 * 3,
+                ..config()
+            };
+            train(&mut env, &c, &Device::flex(), Default::default(), |_| {})
+                .unwrap()
+                .policy
+        };
+        assert_eq!(run(), run());
+    }
+
+    #[test]
+    fn checkpoints_resume_and_refuse_other_hyperparameters() {
+        let dir = std::env::temp_dir().join(format!("nearmiss-ppo-ckpt-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let c = PpoConfig {
+            total_timesteps: 4 * 64 * 2,
+            ..config()
+        };
+        let ck = PpoCheckpointing {
+            dir: Some(&dir),
+            resume: false,
+            every: 1,
+        };
+        let mut env = Bandit::new(4);
+        train(&mut env, &c, &Device::flex(), ck, |_| {}).unwrap();
+        let longer = PpoConfig {
+            total_timesteps: 4 * 64 * 4,
+            ..c.clone()
+        };
+        let resumed = train(
+            &mut env,
+            &longer,
+            &Device::flex(),
+            PpoCheckpointing { resume: true, ..ck },
+            |_| {},
+        )
+        .unwrap();
+        assert_eq!(resumed.log.len(), 4);
+        assert_eq!(resumed.log[2].update, 3);
+        let other = PpoConfig {
+            hidden: 32,
+            ..longer
+        };
+        let err = train(
+            &mut env,
+            &other,
+            &Device::flex(),
+            PpoCheckpointing { resume: true, ..ck },
+            |_| {},
+        )
+        .unwrap_err();
+        assert!(err.to_string().contains("hyperparameters"), "{err}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn corrupt_policy_json_is_refused() {
+        let mut env = Bandit::new(2);
+        let c = PpoConfig {
+            total_timesteps: 128,
+            ..config()
+        };
+        let p = train(&mut env, &c, &Device::flex(), Default::default(), |_| {})
+            .unwrap()
+            .policy;
+        let ok = PpoPolicy::from_json(&p.to_json(), "p.json").unwrap();
+        assert_eq!(ok, p);
+        let mut v: serde_json::Value = serde_json::from_slice(&p.to_json()).unwrap();
+        v["actor"][1]["inputs"] = serde_json::json!(3);
+        let bad = serde_json::to_vec(&v).unwrap();
+        assert!(PpoPolicy::from_json(&bad, "p.json").is_err());
+        assert!(PpoPolicy::from_json(b"{", "p.json").is_err());
+    }
+
+    #[test]
+    fn orthogonal_columns_are_orthonormal() {
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        let (r, c) = (8, 5);
+        let m = orthogonal(r, c, 1.0, &mut rng);
+        for a in 0..c {
+            for b in 0..c {
+                let d: f32 = (0..r).map(|k| m[k * c + a] * m[k * c + b]).sum();
+                let want = if a == b { 1.0 } else { 0.0 };
+                assert!((d - want).abs() < 1e-5, "{a},{b}: {d}");
+            }
+        }
+    }
+}
