@@ -31,6 +31,12 @@ enum Command {
     Collect(commands::collect::Args),
     /// Train the low-level imitation networks (branched CoIL, or the plain IL baseline).
     TrainIl(commands::train_il::Args),
+    /// Train the H-ReIL high-level mode switcher with PPO.
+    TrainHl(commands::train_hl::Args),
+    /// Evaluate H-ReIL, IL, each mode and random switching on the same episodes.
+    Eval(commands::eval::Args),
+    /// Run the paper's whole study: collect → train-il → train-hl → eval → figures → report.
+    Reproduce(commands::reproduce::Args),
     /// Measure throughput.
     #[command(subcommand)]
     Bench(commands::bench::Bench),
@@ -45,6 +51,9 @@ fn main() -> ExitCode {
         Command::Run(args) => commands::run::run(args),
         Command::Collect(args) => commands::collect::run(args),
         Command::TrainIl(args) => commands::train_il::run(args),
+        Command::TrainHl(args) => commands::train_hl::run(args),
+        Command::Eval(args) => commands::eval::run(args),
+        Command::Reproduce(args) => commands::reproduce::run(args),
         Command::Bench(b) => commands::bench::run(b),
     };
     match result {

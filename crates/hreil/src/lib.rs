@@ -4,10 +4,13 @@
 //! imitation ([`low_level`]), and naming policies for the command line ([`policies`]).
 //! (The high-level PPO mode switcher and the evaluation follow.)
 
+pub mod evaluation;
 pub mod high_level;
 pub mod low_level;
 pub mod policies;
 pub mod remark;
+pub mod study;
+pub mod switcher;
 
 pub use low_level::{train_low_level, LearnedPolicy, LowLevelModel, ModelCard, ModelError};
 pub use policies::{resolve, PolicyError, PolicySource};

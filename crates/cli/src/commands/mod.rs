@@ -2,8 +2,11 @@
 
 pub mod bench;
 pub mod collect;
+pub mod eval;
 pub mod render;
 pub mod replay;
+pub mod reproduce;
 pub mod run;
 pub mod scenarios;
+pub mod train_hl;
 pub mod train_il;

@@ -1,0 +1,146 @@
+//! `nearmiss eval`: the compared methods on the same episodes, with the paper's metrics.
+
+use crate::commands::run::{load_scenario, SettingArg};
+use crate::output::write_atomically;
+use crate::user_bail;
+use anyhow::Result;
+use nearmiss_hreil::evaluation::{self, EvalConfig, MethodSummary, Models};
+use nearmiss_hreil::switcher::run_paths;
+use std::path::PathBuf;
+
+/// Flags of `nearmiss eval`.
+#[derive(clap::Args)]
+#[command(
+    after_help = "A run directory holds models/coil (train-il), models/il (train-il --plain) and models/hreil (train-hl), as `nearmiss reproduce` writes them; --coil/--il/--hreil point elsewhere. Every method drives the same episodes (common random numbers). Writes RUN/eval/results.json unless --out says otherwise.\n\nExamples:\n  nearmiss eval --scenario halting-car --run runs/study/halting-car\n  nearmiss eval --scenario merge --run runs/m --methods hreil,timid --episodes 1000 --seed 7"
+)]
+pub struct Args {
+    /// A built-in scenario name or a scenario file.
+    #[arg(long)]
+    scenario: String,
+    /// The run directory.
+    #[arg(long)]
+    run: Option<PathBuf>,
+    /// The branched CoIL model (default RUN/models/coil).
+    #[arg(long)]
+    coil: Option<PathBuf>,
+    /// The plain IL model (default RUN/models/il).
+    #[arg(long)]
+    il: Option<PathBuf>,
+    /// The high-level model (default RUN/models/hreil).
+    #[arg(long)]
+    hreil: Option<PathBuf>,
+    /// Methods, comma-separated: hreil, il, random and the scenario's mode names.
+    #[arg(
+        long,
+        value_delimiter = ',',
+        default_value = "hreil,il,aggressive,timid,random"
+    )]
+    methods: Vec<String>,
+    /// Episodes per method.
+    #[arg(long, default_value_t = 100)]
+    episodes: u64,
+    /// Master seed (the same for every method).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Which settings to sample.
+    #[arg(long, value_enum, default_value = "mixed")]
+    setting: SettingArg,
+    /// Where to write the results (default RUN/eval/results.json).
+    #[arg(long)]
+    out: Option<PathBuf>,
+    /// Print the results as JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Runs the command.
+pub fn run(args: Args) -> Result<()> {
+    let scenario = load_scenario(&args.scenario)?;
+    if args.episodes == 0 {
+        user_bail!("--episodes must be at least 1");
+    }
+    if args.run.is_none() && args.coil.is_none() && args.il.is_none() {
+        user_bail!("give --run DIR (or --coil/--il/--hreil model directories)");
+    }
+    let defaults = args.run.as_deref().map(run_paths);
+    let pick = |given: &Option<PathBuf>, default: Option<PathBuf>, needed: bool| {
+        given.clone().or(default.filter(|d| needed && d.exists()))
+    };
+    let wants = |m: &str| args.methods.iter().any(|x| x == m);
+    let uses_coil = args.methods.iter().any(|m| m != "il");
+    let coil = pick(
+        &args.coil,
+        defaults.as_ref().map(|d| d.0.clone()),
+        uses_coil,
+    );
+    let il = pick(
+        &args.il,
+        defaults.as_ref().map(|d| d.1.clone()),
+        wants("il"),
+    );
+    let hreil = pick(
+        &args.hreil,
+        defaults.as_ref().map(|d| d.2.clone()),
+        wants("hreil"),
+    );
+    let models = Models::load(&scenario, coil.as_deref(), il.as_deref(), hreil.as_deref())
+        .map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
+    let methods = evaluation::methods(&scenario, &models, &args.methods)
+        .map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
+    let config = EvalConfig {
+        episodes: args.episodes,
+        seed: args.seed,
+        setting: args.setting.into(),
+        decision_steps: None,
+        record: 0,
+    };
+    let start = std::time::Instant::now();
+    let results = evaluation::evaluate(&scenario, &models, &methods, &config)?;
+    let secs = start.elapsed().as_secs_f64();
+    let summaries: serde_json::Map<String, serde_json::Value> = results
+        .iter()
+        .map(|r| {
+            (
+                r.name.clone(),
+                serde_json::to_value(MethodSummary::from(r)).unwrap_or_default(),
+            )
+        })
+        .collect();
+    let doc = serde_json::json!({
+        "scenario": scenario.name(),
+        "seed": args.seed,
+        "episodes": args.episodes,
+        "methods": summaries,
+    });
+    let text = serde_json::to_string_pretty(&doc)?;
+    let out = args.out.clone().or_else(|| {
+        args.run
+            .as_ref()
+            .map(|r| r.join("eval").join("results.json"))
+    });
+    if let Some(path) = &out {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir)?;
+        }
+        write_atomically(path, text.as_bytes())?;
+    }
+    if args.json {
+        println!("{text}");
+    } else {
+        println!(
+            "{} · {} episodes per method · seed {} · {:.1} s",
+            scenario.name(),
+            args.episodes,
+            args.seed,
+            secs
+        );
+        print!(
+            "{}",
+            evaluation::markdown_table(&results, &scenario.spec.mode_names())
+        );
+        if let Some(p) = out {
+            println!("wrote {}", p.display());
+        }
+    }
+    Ok(())
+}

@@ -1,0 +1,131 @@
+//! `nearmiss train-hl`: the H-ReIL high-level mode switcher, trained with PPO.
+
+use crate::commands::run::load_scenario;
+use crate::user_bail;
+use anyhow::Result;
+use nearmiss_hreil::switcher::{train_switcher, SwitcherConfig};
+use std::path::PathBuf;
+
+/// Flags of `nearmiss train-hl`.
+#[derive(clap::Args)]
+#[command(
+    after_help = "The policy chooses a mode every t_s low-level steps (--decision-steps; default: the scenario's decision_steps) and is trained with PPO on mixed difficult/easy episodes. Writes OUT/model.json (card and weights), OUT/training.csv (one row per update: episodic_return, policy_loss, value_loss, entropy, approx_kl, clip_fraction, explained_variance, steps_per_second) and OUT/checkpoints/.\n\nExamples:\n  nearmiss train-hl --scenario halting-car --low-level models/coil --out models/hreil\n  nearmiss train-hl --scenario halting-car --experts --out models/hreil-experts --timesteps 100000"
+)]
+pub struct Args {
+    /// A built-in scenario name or a scenario file.
+    #[arg(long)]
+    scenario: String,
+    /// The branched low-level model (`nearmiss train-il`) whose modes are switched.
+    #[arg(long, required_unless_present = "experts", conflicts_with = "experts")]
+    low_level: Option<PathBuf>,
+    /// Switch between the rule-based experts instead of learned modes.
+    #[arg(long)]
+    experts: bool,
+    /// Output directory.
+    #[arg(long)]
+    out: PathBuf,
+    /// High-level environment steps to train for.
+    #[arg(long, default_value_t = 200_000)]
+    timesteps: u64,
+    /// Seed of initialisation, action sampling, minibatches and environments.
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Parallel environments.
+    #[arg(long, default_value_t = 16)]
+    num_envs: usize,
+    /// t_s: low-level steps per decision.
+    #[arg(long)]
+    decision_steps: Option<u32>,
+    /// Steps per environment per rollout.
+    #[arg(long, default_value_t = 128)]
+    num_steps: usize,
+    /// Adam learning rate (annealed to 0).
+    #[arg(long, default_value_t = 2.5e-4)]
+    learning_rate: f64,
+    /// Entropy bonus coefficient.
+    #[arg(long, default_value_t = 0.01)]
+    ent_coef: f64,
+    /// Rewards are multiplied by this for learning.
+    #[arg(long, default_value_t = 0.01)]
+    reward_scale: f64,
+    /// Continue from OUT/checkpoints (same flags; --timesteps may grow).
+    #[arg(long)]
+    resume: bool,
+    /// No progress bar.
+    #[arg(long)]
+    quiet: bool,
+}
+
+/// Runs the command.
+pub fn run(args: Args) -> Result<()> {
+    let scenario = load_scenario(&args.scenario)?;
+    if args.num_envs == 0 || args.num_steps == 0 || args.timesteps == 0 {
+        user_bail!("--num-envs, --num-steps and --timesteps must be at least 1");
+    }
+    if args.decision_steps == Some(0) {
+        user_bail!("--decision-steps must be at least 1");
+    }
+    for (flag, v) in [
+        ("--learning-rate", args.learning_rate),
+        ("--reward-scale", args.reward_scale),
+    ] {
+        if !(v.is_finite() && v > 0.0) {
+            user_bail!("{flag} must be a positive number, got {v}");
+        }
+    }
+    if !(args.ent_coef.is_finite() && args.ent_coef >= 0.0) {
+        user_bail!("--ent-coef must be a number ≥ 0");
+    }
+    if let Some(d) = &args.low_level {
+        if !d.join("model.json").exists() {
+            user_bail!(
+                "--low-level {}: no model.json there; train one with `nearmiss train-il`",
+                d.display()
+            );
+        }
+    }
+    let mut config = SwitcherConfig {
+        num_envs: args.num_envs,
+        decision_steps: args.decision_steps,
+        ..SwitcherConfig::default()
+    };
+    let p = &mut config.ppo;
+    p.total_timesteps = args.timesteps;
+    p.seed = args.seed;
+    p.num_steps = args.num_steps;
+    p.learning_rate = args.learning_rate;
+    p.ent_coef = args.ent_coef;
+    p.reward_scale = args.reward_scale;
+    let updates = (args.timesteps / (args.num_envs * args.num_steps) as u64).max(1);
+    let bar = crate::progress::bar(
+        updates,
+        "train-hl [{bar:30}] update {pos}/{len} · {msg} · {elapsed}",
+        args.quiet,
+    );
+    let result = train_switcher(
+        &scenario,
+        args.low_level.as_deref(),
+        &args.out,
+        &config,
+        args.resume,
+        |u| {
+            bar.set_position(u.update as u64);
+            bar.set_message(format!(
+                "return {:.2} · entropy {:.3} · {:.0} steps/s",
+                u.episodic_return, u.entropy, u.steps_per_second
+            ));
+        },
+    );
+    bar.finish_and_clear();
+    let m = result.map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
+    println!(
+        "{} · H-ReIL switcher over {} · {} high-level steps in {:.1} s ({:.0} steps/s)",
+        m.scenario,
+        m.low_level.dir.as_deref().unwrap_or("the experts"),
+        m.timesteps,
+        m.seconds,
+        m.timesteps as f64 / m.seconds.max(1e-9)
+    );
+    println!("  wrote {}", args.out.join("model.json").display());
+    Ok(())
+}

@@ -1,0 +1,499 @@
+//! Evaluating the compared methods of the paper on the same episodes.
+//!
+//! Every method drives through the same high-level environment P_h^{t_s}: `hreil` chooses a
+//! mode with the trained PPO policy (its most probable mode), a mode's name keeps that mode
+//! throughout (the paper's Aggressive and Timid: one branch of the CoIL network), `random`
+//! draws a mode uniformly at every decision, and `il` is the plain IL network as the only
+//! mode. Episode `e` of seed `s` has the same initial state, setting, ado-car behaviour and
+//! observation noise for every method (common random numbers: the environment's generator
+//! depends on neither the policy nor its draws).
+
+use crate::high_level::{driving_env, HighLevelError};
+use crate::low_level::{LowLevelModel, ModelError};
+use crate::switcher::{SwitcherError, SwitcherModel};
+use nearmiss_learn::ppo::PpoPolicy;
+use nearmiss_scenarios::rng::{episode_rng, Stream};
+use nearmiss_scenarios::{
+    Env, EpisodeSummary, Metrics, Policy, Scenario, Setting, SettingChoice, EPISODES_PER_GROUP,
+};
+use rand::RngExt;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::Path;
+use std::sync::Arc;
+
+/// Salt of the random switcher's generator (kept apart from the policies' own draws).
+const RANDOM_SWITCHER_SALT: u64 = 0x7261_6e64_6f6d_5f73;
+
+/// One compared method.
+#[derive(Clone, Debug)]
+pub enum Method {
+    /// H-ReIL: the PPO switcher over the learned modes.
+    Hreil(Box<PpoPolicy>),
+    /// Keep mode `index` throughout.
+    Mode(usize),
+    /// A uniformly random mode at every decision.
+    Random,
+    /// The plain IL network.
+    Il,
+}
+
+/// The trained models of one scenario.
+#[derive(Clone, Debug, Default)]
+pub struct Models {
+    /// The branched CoIL network (the modes).
+    pub coil: Option<LowLevelModel>,
+    /// The plain IL baseline.
+    pub il: Option<LowLevelModel>,
+    /// The high-level policy.
+    pub hreil: Option<SwitcherModel>,
+}
+
+impl Models {
+    /// Loads whichever of the three directories are given, checking them against `scenario`
+    /// and the high-level policy against the modes it was trained over.
+    pub fn load(
+        scenario: &Scenario,
+        coil: Option<&Path>,
+        il: Option<&Path>,
+        hreil: Option<&Path>,
+    ) -> Result<Self, SwitcherError> {
+        let coil_model = coil.map(|d| LowLevelModel::load(d, scenario)).transpose()?;
+        if let (Some(m), Some(d)) = (&coil_model, coil) {
+            if m.card.kind != "branched" {
+                return Err(ModelError::Mismatch {
+                    path: d.display().to_string(),
+                    message: "expected the branched CoIL network, found the plain IL one".into(),
+                }
+                .into());
+            }
+        }
+        let il_model = il.map(|d| LowLevelModel::load(d, scenario)).transpose()?;
+        if let (Some(m), Some(d)) = (&il_model, il) {
+            if m.card.kind != "plain" {
+                return Err(ModelError::Mismatch {
+                    path: d.display().to_string(),
+                    message:
+                        "expected the plain IL network (train-il --plain), found a branched one"
+                            .into(),
+                }
+                .into());
+            }
+        }
+        let hl = hreil
+            .map(|d| SwitcherModel::load(d, scenario))
+            .transpose()?;
+        if let Some(h) = &hl {
+            h.check_low_level(coil)?;
+        }
+        Ok(Self {
+            coil: coil_model,
+            il: il_model,
+            hreil: hl,
+        })
+    }
+}
+
+/// How to evaluate.
+#[derive(Clone, Copy, Debug)]
+pub struct EvalConfig {
+    /// Episodes per method.
+    pub episodes: u64,
+    /// Master seed (the same for every method).
+    pub seed: u64,
+    /// Settings to draw.
+    pub setting: SettingChoice,
+    /// t_s for the switching methods (default: the H-ReIL model's, else the scenario's).
+    pub decision_steps: Option<u32>,
+    /// Record the trajectories of the first this many episodes of each method.
+    pub record: u64,
+}
+
+/// One low-level step of a recorded episode.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct TrajectoryStep {
+    /// Time after the step, seconds.
+    pub t: f64,
+    /// Ego position, metres.
+    pub x: f64,
+    /// Ego position, metres.
+    pub y: f64,
+    /// Ego speed, m/s.
+    pub speed: f64,
+    /// Ego progress along its route, metres.
+    pub progress: f64,
+    /// The mode that chose this step's action.
+    pub mode: usize,
+    /// The other vehicles' centres, metres.
+    pub vehicles: Vec<(f64, f64)>,
+}
+
+/// A recorded episode.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Recording {
+    /// Its summary.
+    pub summary: EpisodeSummaryJson,
+    /// Every low-level step.
+    pub steps: Vec<TrajectoryStep>,
+}
+
+/// [`EpisodeSummary`] in a serialisable form.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+pub struct EpisodeSummaryJson {
+    /// Episode index.
+    pub episode: u64,
+    /// `difficult` or `easy`.
+    pub setting: &'static str,
+    /// Sum of rewards.
+    pub reward: f64,
+    /// Simulated time, seconds.
+    pub time: f64,
+    /// Ended in a collision.
+    pub collision: bool,
+    /// Reached the destination.
+    pub destination: bool,
+}
+
+impl From<&EpisodeSummary> for EpisodeSummaryJson {
+    fn from(e: &EpisodeSummary) -> Self {
+        Self {
+            episode: e.episode,
+            setting: e.setting.as_str(),
+            reward: e.reward,
+            time: e.time,
+            collision: e.collision,
+            destination: e.destination,
+        }
+    }
+}
+
+/// The evaluation of one method.
+#[derive(Clone, Debug)]
+pub struct MethodResult {
+    /// Method name: `hreil`, `il`, `random` or a mode name.
+    pub name: String,
+    /// The paper's metrics.
+    pub metrics: Metrics,
+    /// Every episode.
+    pub episodes: Vec<EpisodeSummary>,
+    /// Fraction of high-level decisions that chose each mode.
+    pub mode_share: Vec<f64>,
+    /// The first `record` episodes, step by step.
+    pub recordings: Vec<Recording>,
+}
+
+/// Why an evaluation failed.
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    /// A method needs a model that was not given.
+    #[error("method {method} needs {what}")]
+    Missing {
+        /// The method.
+        method: String,
+        /// What it needs.
+        what: String,
+    },
+    /// Unknown method name.
+    #[error("unknown method {0:?}; expected hreil, il, random or a mode name ({1})")]
+    Unknown(String, String),
+    /// From the environment.
+    #[error(transparent)]
+    HighLevel(#[from] HighLevelError),
+}
+
+/// Parses method names into methods over `models`.
+pub fn methods(
+    scenario: &Scenario,
+    models: &Models,
+    names: &[String],
+) -> Result<Vec<(String, Method)>, EvalError> {
+    let modes = scenario.spec.mode_names();
+    names
+        .iter()
+        .map(|n| {
+            let need = |what: &str| EvalError::Missing {
+                method: n.clone(),
+                what: what.into(),
+            };
+            let m = match n.as_str() {
+                "hreil" => {
+                    models.coil.as_ref().ok_or_else(|| need("the CoIL model"))?;
+                    let h = models
+                        .hreil
+                        .as_ref()
+                        .ok_or_else(|| need("the high-level model (train-hl)"))?;
+                    Method::Hreil(Box::new(h.policy.clone()))
+                }
+                "il" => {
+                    models
+                        .il
+                        .as_ref()
+                        .ok_or_else(|| need("the plain IL model (train-il --plain)"))?;
+                    Method::Il
+                }
+                "random" => {
+                    models.coil.as_ref().ok_or_else(|| need("the CoIL model"))?;
+                    Method::Random
+                }
+                other => match modes.iter().position(|m| *m == other) {
+                    Some(i) => {
+                        models.coil.as_ref().ok_or_else(|| need("the CoIL model"))?;
+                        Method::Mode(i)
+                    }
+                    None => return Err(EvalError::Unknown(other.into(), modes.join(", "))),
+                },
+            };
+            Ok((n.clone(), m))
+        })
+        .collect()
+}
+
+fn mode_set(models: &Models, method: &Method) -> Vec<Box<dyn Policy>> {
+    let branches = |m: &LowLevelModel| -> Vec<Box<dyn Policy>> {
+        (0..m.card.branches.len())
+            .map(|b| Box::new(m.branch_policy(b)) as Box<dyn Policy>)
+            .collect()
+    };
+    match method {
+        Method::Il => branches(models.il.as_ref().expect("checked in methods()")),
+        _ => branches(models.coil.as_ref().expect("checked in methods()")),
+    }
+}
+
+/// Evaluates every method on episodes `0..episodes` of `config.seed`.
+pub fn evaluate(
+    scenario: &Arc<Scenario>,
+    models: &Models,
+    methods: &[(String, Method)],
+    config: &EvalConfig,
+) -> Result<Vec<MethodResult>, EvalError> {
+    let t_s = config
+        .decision_steps
+        .or(models.hreil.as_ref().map(|h| h.decision_steps))
+        .unwrap_or(scenario.spec.decision_steps)
+        .max(1);
+    methods
+        .iter()
+        .map(|(name, method)| {
+            let groups: Vec<u64> = (0..config.episodes.div_ceil(EPISODES_PER_GROUP)).collect();
+            let per_group: Vec<Result<Vec<(EpisodeSummary, Vec<u64>, Option<Recording>)>, _>> =
+                groups
+                    .par_iter()
+                    .map(|&g| {
+                        let mut env =
+                            driving_env(scenario, config.setting, mode_set(models, method), t_s);
+                        let mut policy = match method {
+                            Method::Hreil(p) => Some((**p).clone()),
+                            _ => None,
+                        };
+                        let end = ((g + 1) * EPISODES_PER_GROUP).min(config.episodes);
+                        (g * EPISODES_PER_GROUP..end)
+                            .map(|e| {
+                                run_one(
+                                    &mut env,
+                                    method,
+                                    policy.as_mut(),
+                                    config.seed,
+                                    e,
+                                    e < config.record,
+                                )
+                            })
+                            .collect::<Result<Vec<_>, HighLevelError>>()
+                    })
+                    .collect();
+            let mut episodes = Vec::new();
+            let mut counts = vec![0u64; scenario.mode_count()];
+            let mut recordings = Vec::new();
+            for g in per_group {
+                for (summary, c, rec) in g? {
+                    episodes.push(summary);
+                    for (k, v) in c.iter().enumerate() {
+                        if k < counts.len() {
+                            counts[k] += v;
+                        }
+                    }
+                    recordings.extend(rec);
+                }
+            }
+            let total = counts.iter().sum::<u64>().max(1) as f64;
+            Ok(MethodResult {
+                name: name.clone(),
+                metrics: Metrics::of(&episodes),
+                episodes,
+                mode_share: counts.iter().map(|&c| c as f64 / total).collect(),
+                recordings,
+            })
+        })
+        .collect()
+}
+
+type EpisodeOutcome = (EpisodeSummary, Vec<u64>, Option<Recording>);
+
+fn run_one(
+    env: &mut crate::high_level::DrivingHighLevelEnv,
+    method: &Method,
+    mut policy: Option<&mut PpoPolicy>,
+    seed: u64,
+    episode: u64,
+    record: bool,
+) -> Result<EpisodeOutcome, HighLevelError> {
+    let name = env.low_level().scenario().name().to_string();
+    let mut switch_rng = episode_rng(seed ^ RANDOM_SWITCHER_SALT, &name, episode, Stream::Policy);
+    env.reset_episode(seed, episode);
+    let n_modes = env.mode_count();
+    let mut counts = vec![0u64; n_modes.max(2)];
+    let mut steps = Vec::new();
+    let (mut reward, mut low_steps) = (0.0, 0u32);
+    loop {
+        let mode = match method {
+            Method::Hreil(_) => policy
+                .as_deref_mut()
+                .map_or(0, |p| p.greedy(&env.low_level().observation().values)),
+            Method::Mode(i) => *i,
+            Method::Random => switch_rng.random_range(0..n_modes),
+            Method::Il => 0,
+        };
+        if !matches!(method, Method::Il) {
+            counts[mode] += 1;
+        }
+        let out = env.step_observed(mode, |e: &Env| {
+            if record {
+                steps.push(trajectory_step(e, mode));
+            }
+        })?;
+        reward += out.reward;
+        low_steps += out.low_level_steps;
+        if out.terminated || out.truncated {
+            let i = env.low_level().info();
+            let summary = EpisodeSummary {
+                episode,
+                setting: i.setting,
+                reward,
+                steps: low_steps,
+                time: i.t,
+                collision: i.collision,
+                destination: i.destination,
+                off_map: i.off_map,
+                truncated: out.truncated,
+            };
+            let rec = record.then(|| Recording {
+                summary: (&summary).into(),
+                steps,
+            });
+            return Ok((summary, counts, rec));
+        }
+    }
+}
+
+fn trajectory_step(e: &Env, mode: usize) -> TrajectoryStep {
+    let i = e.info();
+    let ego = e.ego();
+    let vehicles = e
+        .world()
+        .entities()
+        .iter()
+        .enumerate()
+        .filter(|(k, ent)| *k != ego.0 && ent.is_movable())
+        .map(|(_, ent)| (ent.center().x, ent.center().y))
+        .collect();
+    TrajectoryStep {
+        t: i.t,
+        x: i.ego.x,
+        y: i.ego.y,
+        speed: i.ego.speed,
+        progress: e.observation().ego_progress,
+        mode,
+        vehicles,
+    }
+}
+
+/// Difficult-setting episodes only (for figures).
+pub fn is_difficult(r: &Recording) -> bool {
+    r.summary.setting == Setting::Difficult.as_str()
+}
+
+/// A method's line in `results.json`.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct MethodSummary {
+    /// Mean episode reward.
+    pub reward_mean: f64,
+    /// Half-width of its 95 % confidence interval.
+    pub reward_ci95: f64,
+    /// Collisions over difficult-setting episodes.
+    pub collision_rate: f64,
+    /// Mean time of the episodes that reached the destination, seconds.
+    pub completion_time_mean: f64,
+    /// Episodes that reached the destination, over all.
+    pub success_rate: f64,
+    /// Episodes evaluated.
+    pub episodes: usize,
+    /// Of which in the difficult setting.
+    pub difficult_episodes: usize,
+    /// Share of decisions per mode (empty for `il`).
+    pub mode_share: Vec<f64>,
+}
+
+impl From<&MethodResult> for MethodSummary {
+    fn from(r: &MethodResult) -> Self {
+        let m = &r.metrics;
+        Self {
+            reward_mean: m.reward_mean,
+            reward_ci95: m.reward_ci95,
+            collision_rate: m.collision_rate,
+            completion_time_mean: m.completion_time_mean,
+            success_rate: m.success_rate,
+            episodes: m.episodes,
+            difficult_episodes: m.difficult_episodes,
+            mode_share: if r.name == "il" {
+                Vec::new()
+            } else {
+                r.mode_share.clone()
+            },
+        }
+    }
+}
+
+/// The methods' metrics as a Markdown table.
+pub fn markdown_table(results: &[MethodResult], mode_names: &[&str]) -> String {
+    let pct = |x: f64| {
+        if x.is_finite() {
+            format!("{:.1} %", 100.0 * x)
+        } else {
+            "n/a".into()
+        }
+    };
+    let num = |x: f64, p: usize| {
+        if x.is_finite() {
+            format!("{x:.p$}")
+        } else {
+            "n/a".into()
+        }
+    };
+    let mut s = String::from(
+        "| method | reward (95 % CI) | collision rate (difficult) | completion time (s) | success | modes chosen |\n|---|---|---|---|---|---|\n",
+    );
+    for r in results {
+        let m = &r.metrics;
+        let share = if r.name == "il" {
+            "—".to_string()
+        } else {
+            r.mode_share
+                .iter()
+                .zip(mode_names)
+                .map(|(x, n)| format!("{n} {:.0} %", 100.0 * x))
+                .collect::<Vec<_>>()
+                .join(", ")
+        };
+        s.push_str(&format!(
+            "| {} | {} ± {} | {} | {} | {} | {} |\n",
+            r.name,
+            num(m.reward_mean, 2),
+            num(m.reward_ci95, 2),
+            pct(m.collision_rate),
+            num(m.completion_time_mean, 2),
+            pct(m.success_rate),
+            share
+        ));
+    }
+    s
+}

@@ -1,0 +1,298 @@
+//! The H-ReIL high-level policy: PPO over P_h^{t_s} of a driving scenario, its model
+//! directory, and loading it back.
+//!
+//! A model directory holds `model.json` (the card — scenario, modes, observation layout, t_s,
+//! the low-level model it was trained over with the hash of its weights, PPO's configuration,
+//! versions — and the policy's weights, which are small), `training.csv` (one row per PPO
+//! update) and `checkpoints/` (for `--resume`).
+
+use crate::high_level::{driving_vec_env, mode_policies, HighLevelError};
+use crate::low_level::ModelError;
+use nearmiss_learn::checkpoint::write_atomically;
+use nearmiss_learn::ppo::{self, PpoCheckpointing, PpoConfig, PpoPolicy, UpdateLog};
+use nearmiss_learn::LearnError;
+use nearmiss_scenarios::rng::fnv1a64;
+use nearmiss_scenarios::{Scenario, SettingChoice};
+use serde::{Deserialize, Serialize};
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+const FORMAT: &str = "nearmiss-high-level-1";
+
+/// How to train the high-level policy.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SwitcherConfig {
+    /// PPO's hyperparameters.
+    pub ppo: PpoConfig,
+    /// Parallel environments.
+    pub num_envs: usize,
+    /// t_s, low-level steps per decision (default: the scenario's `decision_steps`).
+    pub decision_steps: Option<u32>,
+}
+
+impl Default for SwitcherConfig {
+    fn default() -> Self {
+        Self {
+            ppo: PpoConfig::default(),
+            num_envs: 16,
+            decision_steps: None,
+        }
+    }
+}
+
+/// The low-level model a high-level policy was trained over.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct LowLevelRef {
+    /// Directory as given (`None`: the rule-based experts).
+    pub dir: Option<String>,
+    /// FNV-1a of its `model.safetensors`.
+    pub weights_fnv1a64: Option<String>,
+}
+
+/// The card and weights of a high-level model (`model.json`).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SwitcherModel {
+    /// Format tag.
+    pub format: String,
+    /// Scenario name.
+    pub scenario: String,
+    /// Mode names (the action space, in index order).
+    pub modes: Vec<String>,
+    /// Observation components, in order.
+    pub observation: Vec<String>,
+    /// t_s.
+    pub decision_steps: u32,
+    /// The modes it switches between.
+    pub low_level: LowLevelRef,
+    /// Training configuration.
+    pub config: SwitcherConfig,
+    /// Environment (high-level) steps trained.
+    pub timesteps: u64,
+    /// Wall time of training, seconds.
+    pub seconds: f64,
+    /// nearmiss version.
+    pub nearmiss_version: String,
+    /// The policy.
+    pub policy: PpoPolicy,
+}
+
+/// Why training or loading a high-level model failed.
+#[derive(Debug, thiserror::Error)]
+pub enum SwitcherError {
+    /// From the environment or the low-level model.
+    #[error(transparent)]
+    HighLevel(#[from] HighLevelError),
+    /// From PPO.
+    #[error(transparent)]
+    Learn(#[from] LearnError),
+    /// A model file is corrupt or does not fit.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+}
+
+fn mismatch(path: impl Into<String>, message: impl Into<String>) -> SwitcherError {
+    SwitcherError::Model(ModelError::Mismatch {
+        path: path.into(),
+        message: message.into(),
+    })
+}
+
+fn weights_hash(dir: &Path) -> Result<String, SwitcherError> {
+    let p = dir.join("model.safetensors");
+    let bytes = std::fs::read(&p).map_err(|source| ModelError::Io {
+        path: p.display().to_string(),
+        source,
+    })?;
+    Ok(format!("{:016x}", fnv1a64(&bytes)))
+}
+
+/// Trains the high-level policy of `scenario` over the learned modes in `low_level` (or the
+/// experts) and writes the model directory `out`.
+pub fn train_switcher(
+    scenario: &Arc<Scenario>,
+    low_level: Option<&Path>,
+    out: &Path,
+    config: &SwitcherConfig,
+    resume: bool,
+    on_update: impl FnMut(&UpdateLog),
+) -> Result<SwitcherModel, SwitcherError> {
+    let start = std::time::Instant::now();
+    let t_s = config
+        .decision_steps
+        .unwrap_or(scenario.spec.decision_steps)
+        .max(1);
+    // Check the low-level model once (and fail early); every copy then loads its own.
+    let modes = mode_policies(scenario, low_level)?;
+    drop(modes);
+    let low = low_level.map(Path::to_path_buf);
+    let loaded: Option<crate::low_level::LowLevelModel> = match &low {
+        Some(d) => Some(crate::low_level::LowLevelModel::load(d, scenario)?),
+        None => None,
+    };
+    let make = || -> Vec<Box<dyn nearmiss_scenarios::Policy>> {
+        match &loaded {
+            Some(m) => (0..m.card.branches.len())
+                .map(|b| Box::new(m.branch_policy(b)) as Box<dyn nearmiss_scenarios::Policy>)
+                .collect(),
+            None => mode_policies(scenario, None).unwrap_or_default(),
+        }
+    };
+    let mut env = driving_vec_env(
+        scenario,
+        SettingChoice::Mixed,
+        make,
+        t_s,
+        config.num_envs.max(1),
+    );
+    std::fs::create_dir_all(out).map_err(|source| ModelError::Io {
+        path: out.display().to_string(),
+        source,
+    })?;
+    let ck = out.join("checkpoints");
+    let mut csv = String::from(UpdateLog::CSV_HEADER);
+    csv.push('\n');
+    let mut on_update = on_update;
+    let trained = ppo::train(
+        &mut env,
+        &config.ppo,
+        &nearmiss_learn::default_device(),
+        PpoCheckpointing {
+            dir: Some(&ck),
+            resume,
+            every: 10,
+        },
+        |u| on_update(u),
+    )?;
+    for u in &trained.log {
+        csv.push_str(&u.csv_row());
+        csv.push('\n');
+    }
+    write_atomically(&out.join("training.csv"), csv.as_bytes())?;
+    let model = SwitcherModel {
+        format: FORMAT.into(),
+        scenario: scenario.name().into(),
+        modes: mode_names(scenario),
+        observation: scenario.component_names().to_vec(),
+        decision_steps: t_s,
+        low_level: LowLevelRef {
+            dir: low.as_ref().map(|d| d.display().to_string()),
+            weights_fnv1a64: match &low {
+                Some(d) => Some(weights_hash(d)?),
+                None => None,
+            },
+        },
+        config: config.clone(),
+        timesteps: trained.log.last().map_or(0, |u| u.global_step),
+        seconds: start.elapsed().as_secs_f64(),
+        nearmiss_version: env!("CARGO_PKG_VERSION").into(),
+        policy: trained.policy,
+    };
+    let json = serde_json::to_vec_pretty(&model).unwrap_or_default();
+    write_atomically(&out.join("model.json"), &json)?;
+    Ok(model)
+}
+
+impl SwitcherModel {
+    /// Loads `dir/model.json`, refusing a model of another scenario, mode set or observation
+    /// layout, and corrupt files.
+    pub fn load(dir: &Path, scenario: &Scenario) -> Result<Self, SwitcherError> {
+        let path = dir.join("model.json");
+        let p = path.display().to_string();
+        let bytes = std::fs::read(&path).map_err(|source| ModelError::Io {
+            path: p.clone(),
+            source,
+        })?;
+        let v: serde_json::Value = serde_json::from_slice(&bytes)
+            .map_err(|e| mismatch(&p, format!("not a high-level model: {e}")))?;
+        if v.get("format").and_then(|f| f.as_str()) != Some(FORMAT) {
+            return Err(mismatch(
+                &p,
+                format!(
+                    "not a high-level model (format {:?}, expected {FORMAT:?}; a low-level model \
+                     directory has kind branched/plain)",
+                    v.get("format")
+                ),
+            ));
+        }
+        let model: SwitcherModel = serde_json::from_value(v)
+            .map_err(|e| mismatch(&p, format!("corrupt high-level model: {e}")))?;
+        // Re-validate the weights' shapes through the policy reader.
+        let policy_json = serde_json::to_vec(&model.policy).unwrap_or_default();
+        PpoPolicy::from_json(&policy_json, &p)?;
+        if model.scenario != scenario.name() {
+            return Err(mismatch(
+                &p,
+                format!(
+                    "the model was trained for scenario {:?}, not {:?}",
+                    model.scenario,
+                    scenario.name()
+                ),
+            ));
+        }
+        if model.observation != scenario.component_names() {
+            return Err(mismatch(
+                &p,
+                format!(
+                    "the model's observation layout {:?} differs from the scenario's {:?}",
+                    model.observation,
+                    scenario.component_names()
+                ),
+            ));
+        }
+        if model.modes != mode_names(scenario)
+            || model.policy.action_count() != model.modes.len()
+            || model.policy.inputs() != model.observation.len()
+        {
+            return Err(mismatch(
+                &p,
+                format!(
+                    "the model switches between {:?}; the scenario's modes are {:?}",
+                    model.modes,
+                    scenario.spec.mode_names()
+                ),
+            ));
+        }
+        Ok(model)
+    }
+
+    /// Checks that the low-level model in `dir` is the one this policy was trained over.
+    pub fn check_low_level(&self, dir: Option<&Path>) -> Result<(), SwitcherError> {
+        let want = &self.low_level.weights_fnv1a64;
+        let have = match dir {
+            Some(d) => Some(weights_hash(d)?),
+            None => None,
+        };
+        if &have != want {
+            let what = |h: &Option<String>| h.clone().unwrap_or_else(|| "the experts".into());
+            return Err(mismatch(
+                dir.map_or("<experts>".into(), |d| d.display().to_string()),
+                format!(
+                    "the high-level policy was trained over {} (weights {}), not these modes \
+                     ({}); retrain it with train-hl",
+                    self.low_level
+                        .dir
+                        .clone()
+                        .unwrap_or_else(|| "the experts".into()),
+                    what(want),
+                    what(&have)
+                ),
+            ));
+        }
+        Ok(())
+    }
+}
+
+/// The default location of each model inside a run directory.
+pub fn run_paths(run: &Path) -> (PathBuf, PathBuf, PathBuf) {
+    let m = run.join("models");
+    (m.join("coil"), m.join("il"), m.join("hreil"))
+}
+
+fn mode_names(scenario: &Scenario) -> Vec<String> {
+    scenario
+        .spec
+        .mode_names()
+        .into_iter()
+        .map(String::from)
+        .collect()
+}
