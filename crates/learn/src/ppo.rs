@@ -1,7 +1,7 @@
 //! Proximal Policy Optimization for discrete actions, after CleanRL's `ppo.py`: vectorised
 //! environments, GAE, the clipped surrogate objective, a clipped value loss, an entropy bonus,
 //! advantage normalisation, minibatches and epochs, learning-rate annealing. Actor and critic are
-//! separate networks with two tanh hidden layers (the paper's high-level network) and CleanRL's
+//! separate networks with two hidden layers (the paper's high-level network) and CleanRL's
 //! orthogonal initialisation.
 //!
 //! Differences from CleanRL, each for a reason:
@@ -11,7 +11,9 @@
 //!   in the saved policy), since driving observations are in metres and m/s;
 //! - rewards are multiplied by `reward_scale`, so that a −100 collision does not swamp the value
 //!   loss;
-//! - gradient clipping is burn's per-parameter norm clipping, not one global norm.
+//! - gradient clipping is burn's per-parameter norm clipping, not one global norm;
+//! - the hidden activation is ReLU by default (tanh, CleanRL's, is an option): see
+//!   [`PpoConfig::activation`].
 //!
 //! Rollouts run on a hand-written forward pass ([`PpoPolicy`]) copied from the burn networks
 //! after every update: the environments are stepped a few thousand times per update and burn's
@@ -100,6 +102,10 @@ pub struct PpoConfig {
     pub target_kl: Option<f64>,
     /// Width of both hidden layers.
     pub hidden: usize,
+    /// Hidden activation: `relu` (default) or `tanh` (CleanRL's). On the CPU, burn computes
+    /// tanh element by element through libm; with tanh it took 60 % of a high-level training
+    /// run, with ReLU the environment dominates again.
+    pub activation: Activation,
     /// Rewards are multiplied by this before learning (returns are reported unscaled).
     pub reward_scale: f64,
     /// Seed of initialisation, sampling and minibatch order.
@@ -125,8 +131,37 @@ impl Default for PpoConfig {
             max_grad_norm: 0.5,
             target_kl: None,
             hidden: 64,
+            activation: Activation::Relu,
             reward_scale: 0.01,
             seed: 1,
+        }
+    }
+}
+
+/// A hidden layer's activation.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Activation {
+    /// max(0, x).
+    #[default]
+    Relu,
+    /// tanh(x).
+    Tanh,
+}
+
+impl Activation {
+    #[inline]
+    fn apply(self, x: f32) -> f32 {
+        match self {
+            Activation::Relu => x.max(0.0),
+            Activation::Tanh => x.tanh(),
+        }
+    }
+
+    fn tensor(self, x: Tensor<2>) -> Tensor<2> {
+        match self {
+            Activation::Relu => burn::tensor::activation::relu(x),
+            Activation::Tanh => x.tanh(),
         }
     }
 }
@@ -192,12 +227,21 @@ impl UpdateLog {
 pub struct ActorCritic {
     actor: [Linear; 3],
     critic: [Linear; 3],
+    #[module(skip)]
+    activation: Activation,
 }
 
 impl ActorCritic {
     /// Fresh networks with CleanRL's orthogonal initialisation (gain √2 for hidden layers,
     /// 0.01 for the actor's output, 1 for the critic's; zero biases), drawn from `seed`.
-    pub fn new(inputs: usize, hidden: usize, actions: usize, seed: u64, device: &Device) -> Self {
+    pub fn new(
+        inputs: usize,
+        hidden: usize,
+        actions: usize,
+        activation: Activation,
+        seed: u64,
+        device: &Device,
+    ) -> Self {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut layer = |i, o, gain| orthogonal_linear(i, o, gain, &mut rng, device);
         let s2 = std::f64::consts::SQRT_2;
@@ -211,23 +255,27 @@ impl ActorCritic {
             layer(hidden, hidden, s2),
             layer(hidden, 1, 1.0),
         ];
-        Self { actor, critic }
+        Self {
+            actor,
+            critic,
+            activation,
+        }
     }
 
-    fn mlp(layers: &[Linear; 3], x: Tensor<2>) -> Tensor<2> {
-        let h = layers[0].forward(x).tanh();
-        let h = layers[1].forward(h).tanh();
+    fn mlp(&self, layers: &[Linear; 3], x: Tensor<2>) -> Tensor<2> {
+        let h = self.activation.tensor(layers[0].forward(x));
+        let h = self.activation.tensor(layers[1].forward(h));
         layers[2].forward(h)
     }
 
     /// Action logits `[batch, actions]` for normalised observations `[batch, inputs]`.
     pub fn logits(&self, x: Tensor<2>) -> Tensor<2> {
-        Self::mlp(&self.actor, x)
+        self.mlp(&self.actor, x)
     }
 
     /// State values `[batch, 1]`.
     pub fn value(&self, x: Tensor<2>) -> Tensor<2> {
-        Self::mlp(&self.critic, x)
+        self.mlp(&self.critic, x)
     }
 }
 
@@ -355,7 +403,7 @@ impl Dense {
         }
     }
 
-    fn apply(&self, x: &[f32], out: &mut Vec<f32>, tanh: bool) {
+    fn apply(&self, x: &[f32], out: &mut Vec<f32>, activation: Option<Activation>) {
         out.clear();
         out.extend_from_slice(&self.bias);
         for (i, &xi) in x.iter().enumerate() {
@@ -364,8 +412,8 @@ impl Dense {
                 *o += xi * w;
             }
         }
-        if tanh {
-            out.iter_mut().for_each(|o| *o = o.tanh());
+        if let Some(a) = activation {
+            out.iter_mut().for_each(|o| *o = a.apply(*o));
         }
     }
 }
@@ -376,6 +424,8 @@ impl Dense {
 pub struct PpoPolicy {
     /// Observation statistics (frozen).
     pub normalizer: RunningNormalizer,
+    /// Hidden activation.
+    pub activation: Activation,
     actor: Vec<Dense>,
     critic: Vec<Dense>,
     #[serde(skip)]
@@ -400,6 +450,7 @@ impl PpoPolicy {
     fn from_networks(net: &ActorCritic, normalizer: &RunningNormalizer) -> Self {
         Self {
             normalizer: normalizer.clone(),
+            activation: net.activation,
             actor: net.actor.iter().map(Dense::from_linear).collect(),
             critic: net.critic.iter().map(Dense::from_linear).collect(),
             scratch: Scratch::default(),
@@ -416,11 +467,11 @@ impl PpoPolicy {
         self.actor.last().map_or(0, |d| d.outputs)
     }
 
-    fn run(layers: &[Dense], s: &mut Scratch) {
+    fn run(layers: &[Dense], activation: Activation, s: &mut Scratch) {
         let n = layers.len();
         for (i, l) in layers.iter().enumerate() {
             let input = if i == 0 { &s.x } else { &s.a };
-            l.apply(input, &mut s.b, i + 1 < n);
+            l.apply(input, &mut s.b, (i + 1 < n).then_some(activation));
             std::mem::swap(&mut s.a, &mut s.b);
         }
     }
@@ -434,21 +485,21 @@ impl PpoPolicy {
     /// Action probabilities for a raw observation.
     pub fn probabilities(&mut self, obs: &[f32]) -> Vec<f32> {
         self.normalise(obs);
-        Self::run(&self.actor, &mut self.scratch);
+        Self::run(&self.actor, self.activation, &mut self.scratch);
         softmax(&self.scratch.a)
     }
 
     /// The state value (in scaled reward units) of a raw observation.
     pub fn value(&mut self, obs: &[f32]) -> f32 {
         self.normalise(obs);
-        Self::run(&self.critic, &mut self.scratch);
+        Self::run(&self.critic, self.activation, &mut self.scratch);
         self.scratch.a[0]
     }
 
     /// The most probable action (deterministic evaluation).
     pub fn greedy(&mut self, obs: &[f32]) -> usize {
         self.normalise(obs);
-        Self::run(&self.actor, &mut self.scratch);
+        Self::run(&self.actor, self.activation, &mut self.scratch);
         argmax(&self.scratch.a)
     }
 
@@ -660,7 +711,7 @@ pub fn train<E: DiscreteVecEnv>(
     let minibatch = (batch / config.num_minibatches.max(1)).max(1);
     let num_updates = (config.total_timesteps / batch as u64).max(1) as usize;
     let device = device.clone().autodiff();
-    let mut net = ActorCritic::new(d, config.hidden, na, config.seed, &device);
+    let mut net = ActorCritic::new(d, config.hidden, na, config.activation, config.seed, &device);
     let mut normalizer = RunningNormalizer::new(d);
     let mut log: Vec<UpdateLog> = Vec::new();
     let mut first_update = 1;

@@ -1,0 +1,64 @@
+//! The H-ReIL study's figures, drawn with plotters as PNG and SVG.
+//!
+//! Each function takes plain data (the structs in this crate, serde-serialisable) and a path
+//! *stem*, and writes `<stem>.png` and `<stem>.svg`. Both are rendered in memory, then each is
+//! written to a temporary file in the same directory and renamed into place; the directory is
+//! created if missing. Odd data (NaN, infinities, empty series, a single point) is drawn as
+//! "n/a" or left out, never a panic.
+//!
+//! | function | the paper's figure | canvas (px) |
+//! | --- | --- | --- |
+//! | [`method_bars`] | per-scenario reward / collision rate / completion time bars | 1200 × 400 |
+//! | [`speed_profile`] | velocity vs position (Halting Car, Wrong Direction) | 800 × 500, more for several panels |
+//! | [`trajectory`] | ego and ado positions per time step, coloured by mode | 800 × 500 |
+//! | [`completion_curve`] | completion rate vs time limit (Cross Traffic) | 800 × 500 |
+//! | [`learning_curve`] | PPO learning curves | 800 × 500 |
+//!
+//! Colours are fixed per method name in every figure ([`method_colour`]): H-ReIL blue, IL
+//! orange, Aggressive red, Timid green, Random purple; modes named `aggressive` and `timid` get
+//! the same red and green as in the paper.
+//!
+//! ```no_run
+//! use nearmiss_figures::{method_bars, MethodStats};
+//! let methods = vec![MethodStats {
+//!     name: "hreil".into(),
+//!     reward_mean: 12.0,
+//!     reward_ci95: 1.5,
+//!     collision_rate: 0.04,       // fraction; drawn as 4 %
+//!     completion_time_mean: 13.2, // seconds
+//!     success_rate: 0.97,
+//!     episodes: 100,
+//! }];
+//! method_bars("cross-traffic", &methods, "runs/demo/figures/cross-traffic-bars".as_ref())?;
+//! # Ok::<(), nearmiss_figures::FigureError>(())
+//! ```
+//!
+//! Text is drawn with DejaVu Sans bundled in the crate (`fonts/`, with its licence) through
+//! plotters' `ab_glyph` feature, so no system font, fontconfig or freetype is needed. plotters'
+//! `ttf` feature must stay off in the workspace: with it, plotters would look fonts up through
+//! the system instead.
+
+#![warn(missing_docs)]
+
+mod bars;
+mod completion;
+mod data;
+mod layout;
+mod learning;
+mod output;
+mod raster;
+mod speed;
+mod style;
+mod trajectory;
+
+pub use bars::method_bars;
+pub use completion::completion_curve;
+pub use data::{
+    CompletionSeries, LearningSeries, MethodStats, ProfilePoint, Rect, SpeedRun, TrajectoryScene,
+    NO_MODE,
+};
+pub use learning::learning_curve;
+pub use output::FigureError;
+pub use speed::speed_profile;
+pub use style::{display_name, method_colour};
+pub use trajectory::trajectory;
