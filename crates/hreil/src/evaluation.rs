@@ -4,7 +4,7 @@
 //! mode with the trained PPO policy (its most probable mode), a mode's name keeps that mode
 //! throughout (the paper's Aggressive and Timid: one branch of the CoIL network), `random`
 //! draws a mode uniformly at every decision, and `il` is the plain IL network as the only
-//! mode. Episode `e` of seed `s` has the same initial state, setting, ado-car behaviour and
+//! mode. Without a CoIL model the modes are the scenario's rule-based experts. Episode `e` of seed `s` has the same initial state, setting, ado-car behaviour and
 //! observation noise for every method (common random numbers: the environment's generator
 //! depends on neither the policy nor its draws).
 
@@ -41,7 +41,7 @@ pub enum Method {
 /// The trained models of one scenario.
 #[derive(Clone, Debug, Default)]
 pub struct Models {
-    /// The branched CoIL network (the modes).
+    /// The branched CoIL network (the modes); `None`: the scenario's rule-based experts.
     pub coil: Option<LowLevelModel>,
     /// The plain IL baseline.
     pub il: Option<LowLevelModel>,
@@ -217,7 +217,6 @@ pub fn methods(
             };
             let m = match n.as_str() {
                 "hreil" => {
-                    models.coil.as_ref().ok_or_else(|| need("the CoIL model"))?;
                     let h = models
                         .hreil
                         .as_ref()
@@ -231,15 +230,9 @@ pub fn methods(
                         .ok_or_else(|| need("the plain IL model (train-il --plain)"))?;
                     Method::Il
                 }
-                "random" => {
-                    models.coil.as_ref().ok_or_else(|| need("the CoIL model"))?;
-                    Method::Random
-                }
+                "random" => Method::Random,
                 other => match modes.iter().position(|m| *m == other) {
-                    Some(i) => {
-                        models.coil.as_ref().ok_or_else(|| need("the CoIL model"))?;
-                        Method::Mode(i)
-                    }
+                    Some(i) => Method::Mode(i),
                     None => return Err(EvalError::Unknown(other.into(), modes.join(", "))),
                 },
             };
@@ -248,7 +241,7 @@ pub fn methods(
         .collect()
 }
 
-fn mode_set(models: &Models, method: &Method) -> Vec<Box<dyn Policy>> {
+fn mode_set(scenario: &Scenario, models: &Models, method: &Method) -> Vec<Box<dyn Policy>> {
     let branches = |m: &LowLevelModel| -> Vec<Box<dyn Policy>> {
         (0..m.card.branches.len())
             .map(|b| Box::new(m.branch_policy(b)) as Box<dyn Policy>)
@@ -256,7 +249,14 @@ fn mode_set(models: &Models, method: &Method) -> Vec<Box<dyn Policy>> {
     };
     match method {
         Method::Il => branches(models.il.as_ref().expect("checked in methods()")),
-        _ => branches(models.coil.as_ref().expect("checked in methods()")),
+        _ => match &models.coil {
+            Some(m) => branches(m),
+            None => scenario
+                .experts()
+                .into_iter()
+                .map(|e| Box::new(e) as Box<dyn Policy>)
+                .collect(),
+        },
     }
 }
 
@@ -276,31 +276,34 @@ pub fn evaluate(
         .iter()
         .map(|(name, method)| {
             let groups: Vec<u64> = (0..config.episodes.div_ceil(EPISODES_PER_GROUP)).collect();
-            let per_group: Vec<Result<Vec<(EpisodeSummary, Vec<u64>, Option<Recording>)>, _>> =
-                groups
-                    .par_iter()
-                    .map(|&g| {
-                        let mut env =
-                            driving_env(scenario, config.setting, mode_set(models, method), t_s);
-                        let mut policy = match method {
-                            Method::Hreil(p) => Some((**p).clone()),
-                            _ => None,
-                        };
-                        let end = ((g + 1) * EPISODES_PER_GROUP).min(config.episodes);
-                        (g * EPISODES_PER_GROUP..end)
-                            .map(|e| {
-                                run_one(
-                                    &mut env,
-                                    method,
-                                    policy.as_mut(),
-                                    config.seed,
-                                    e,
-                                    e < config.record,
-                                )
-                            })
-                            .collect::<Result<Vec<_>, HighLevelError>>()
-                    })
-                    .collect();
+            let per_group: Vec<Result<Vec<EpisodeOutcome>, _>> = groups
+                .par_iter()
+                .map(|&g| {
+                    let mut env = driving_env(
+                        scenario,
+                        config.setting,
+                        mode_set(scenario, models, method),
+                        t_s,
+                    );
+                    let mut policy = match method {
+                        Method::Hreil(p) => Some((**p).clone()),
+                        _ => None,
+                    };
+                    let end = ((g + 1) * EPISODES_PER_GROUP).min(config.episodes);
+                    (g * EPISODES_PER_GROUP..end)
+                        .map(|e| {
+                            run_one(
+                                &mut env,
+                                method,
+                                policy.as_mut(),
+                                config.seed,
+                                e,
+                                e < config.record,
+                            )
+                        })
+                        .collect::<Result<Vec<_>, HighLevelError>>()
+                })
+                .collect();
             let mut episodes = Vec::new();
             let mut counts = vec![0u64; scenario.mode_count()];
             let mut recordings = Vec::new();

@@ -306,14 +306,14 @@ fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut ChaCha8Rng) -> Vec<
         .map(|_| (0..long).map(|_| standard_normal(rng)).collect())
         .collect();
     for i in 0..short {
-        for j in 0..i {
-            let d: f64 = (0..long).map(|k| v[i][k] * v[j][k]).sum();
-            for k in 0..long {
-                v[i][k] -= d * v[j][k];
-            }
+        let (done, rest) = v.split_at_mut(i);
+        let vi = &mut rest[0];
+        for vj in done.iter() {
+            let d: f64 = vi.iter().zip(vj).map(|(a, b)| a * b).sum();
+            vi.iter_mut().zip(vj).for_each(|(a, b)| *a -= d * b);
         }
-        let n = v[i].iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
-        v[i].iter_mut().for_each(|x| *x /= n);
+        let n = vi.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
+        vi.iter_mut().for_each(|x| *x /= n);
     }
     let mut m = vec![0f32; rows * cols];
     for r in 0..rows {

@@ -21,6 +21,27 @@ pub enum Bench {
     Env(EnvArgs),
     /// Imitation training (samples/s) and network inference (batch 256, batch 1).
     Learn(LearnArgs),
+    /// H-ReIL's PPO training: high-level environment steps per second, rollouts and
+    /// learning included (compare: stable-baselines3's PPO, about 780 steps/s on CartPole
+    /// here with one torch thread).
+    Ppo(PpoArgs),
+}
+
+/// Flags of `nearmiss bench ppo`.
+#[derive(clap::Args)]
+pub struct PpoArgs {
+    /// A built-in scenario name or a scenario file.
+    #[arg(long, default_value = "halting-car")]
+    scenario: String,
+    /// Switch between the learned modes of this model (default: the rule-based experts).
+    #[arg(long)]
+    low_level: Option<std::path::PathBuf>,
+    /// High-level steps to train for.
+    #[arg(long, default_value_t = 200_000)]
+    timesteps: u64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
 }
 
 /// Flags of `nearmiss bench learn`.
@@ -71,6 +92,7 @@ pub fn run(bench: Bench) -> Result<()> {
         Bench::Sim(args) => sim(args),
         Bench::Env(args) => env(args),
         Bench::Learn(args) => learn(args),
+        Bench::Ppo(args) => ppo(args),
     }
 }
 
@@ -232,6 +254,60 @@ fn learn(args: LearnArgs) -> Result<()> {
         println!("  burn forward, 256    {:>10.1} µs", m.burn_forward_256_us);
         println!("  fast forward, 256    {:>10.1} µs", m.fast_forward_256_us);
         println!("  fast forward, 1      {:>10.3} µs", m.fast_forward_1_us);
+    }
+    Ok(())
+}
+
+fn ppo(args: PpoArgs) -> Result<()> {
+    use nearmiss_hreil::switcher::{train_switcher, SwitcherConfig};
+    let scenario = crate::commands::run::load_scenario(&args.scenario)?;
+    let mut config = SwitcherConfig::default();
+    config.ppo.total_timesteps = args.timesteps.max(2048);
+    let dir = std::env::temp_dir().join(format!("nearmiss-bench-ppo-{}", std::process::id()));
+    let start = Instant::now();
+    let mut updates = Vec::new();
+    let result = train_switcher(
+        &scenario,
+        args.low_level.as_deref(),
+        &dir,
+        &config,
+        false,
+        |u| updates.push(u.steps_per_second),
+    );
+    let seconds = start.elapsed().as_secs_f64();
+    let _ = std::fs::remove_dir_all(&dir);
+    let model = result.map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
+    let rate = model.timesteps as f64 / seconds;
+    let sb3 = 780.0;
+    if args.json {
+        let out = json!({
+            "benchmark": "ppo",
+            "scenario": scenario.name(),
+            "modes": if args.low_level.is_some() { "learned" } else { "experts" },
+            "timesteps": model.timesteps,
+            "num_envs": config.num_envs,
+            "decision_steps": model.decision_steps,
+            "threads": rayon::current_num_threads(),
+            "seconds": seconds,
+            "steps_per_sec": rate.round(),
+            "ratio_vs_sb3_cartpole_780": rate / sb3,
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!(
+            "nearmiss bench ppo — {} over the {}, {} high-level steps (t_s = {}), {} envs",
+            scenario.name(),
+            if args.low_level.is_some() {
+                "learned modes"
+            } else {
+                "experts"
+            },
+            model.timesteps,
+            model.decision_steps,
+            config.num_envs
+        );
+        println!("  wall time             {seconds:>12.2} s");
+        println!("  training              {rate:>12.0} high-level steps/s ({:.0}× SB3's ~780 on CartPole)", rate / sb3);
     }
     Ok(())
 }

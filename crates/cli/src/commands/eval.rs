@@ -29,6 +29,9 @@ pub struct Args {
     /// The high-level model (default RUN/models/hreil).
     #[arg(long)]
     hreil: Option<PathBuf>,
+    /// The modes are the rule-based experts (for a switcher trained with `train-hl --experts`).
+    #[arg(long, conflicts_with = "coil")]
+    experts: bool,
     /// Methods, comma-separated: hreil, il, random and the scenario's mode names.
     #[arg(
         long,
@@ -59,15 +62,15 @@ pub fn run(args: Args) -> Result<()> {
     if args.episodes == 0 {
         user_bail!("--episodes must be at least 1");
     }
-    if args.run.is_none() && args.coil.is_none() && args.il.is_none() {
-        user_bail!("give --run DIR (or --coil/--il/--hreil model directories)");
+    if args.run.is_none() && args.coil.is_none() && args.il.is_none() && !args.experts {
+        user_bail!("give --run DIR (or --coil/--il/--hreil model directories, or --experts)");
     }
     let defaults = args.run.as_deref().map(run_paths);
     let pick = |given: &Option<PathBuf>, default: Option<PathBuf>, needed: bool| {
         given.clone().or(default.filter(|d| needed && d.exists()))
     };
     let wants = |m: &str| args.methods.iter().any(|x| x == m);
-    let uses_coil = args.methods.iter().any(|m| m != "il");
+    let uses_coil = !args.experts && args.methods.iter().any(|m| m != "il");
     let coil = pick(
         &args.coil,
         defaults.as_ref().map(|d| d.0.clone()),
@@ -83,6 +86,12 @@ pub fn run(args: Args) -> Result<()> {
         defaults.as_ref().map(|d| d.2.clone()),
         wants("hreil"),
     );
+    if !args.experts && uses_coil && coil.is_none() {
+        user_bail!(
+            "no CoIL model: {} does not exist; pass --coil DIR, or --experts to switch between the rule-based experts",
+            defaults.as_ref().map_or("RUN/models/coil".into(), |d| d.0.display().to_string())
+        );
+    }
     let models = Models::load(&scenario, coil.as_deref(), il.as_deref(), hreil.as_deref())
         .map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
     let methods = evaluation::methods(&scenario, &models, &args.methods)

@@ -1,0 +1,156 @@
+//! `nearmiss reproduce`, `train-hl` and `eval` end to end on a tiny study.
+
+use std::path::Path;
+use std::process::{Command, Output};
+
+fn nearmiss(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_nearmiss"))
+        .args(args)
+        .output()
+        .expect("nearmiss runs")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn tiny(out: &Path, seed: &str, extra: &[&str]) -> Output {
+    let mut args = vec![
+        "reproduce",
+        "--quick",
+        "--scenarios",
+        "halting-car",
+        "--demonstrations",
+        "64",
+        "--timesteps",
+        "4096",
+        "--eval-episodes",
+        "20",
+        "--seed",
+        seed,
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    nearmiss(&args)
+}
+
+#[test]
+fn reproduce_writes_the_report_results_and_figures_and_resumes() {
+    let out = std::env::temp_dir().join(format!("nearmiss-study-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let o = tiny(&out, "4", &[]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("results.json")).unwrap()).unwrap();
+    for method in ["hreil", "il", "aggressive", "timid", "random"] {
+        let m = &v["scenarios"]["halting-car"][method];
+        for key in [
+            "reward_mean",
+            "reward_ci95",
+            "collision_rate",
+            "completion_time_mean",
+            "success_rate",
+            "episodes",
+        ] {
+            assert!(m.get(key).is_some(), "{method}.{key} missing: {m}");
+        }
+        assert_eq!(m["episodes"], 20);
+    }
+    assert_eq!(v["seed"], 4);
+    assert!(v["config"]["switcher"]["ppo"]["total_timesteps"] == 4096);
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("## halting-car") && report.contains("| hreil |"));
+    for fig in ["metrics", "speed", "trajectory", "learning"] {
+        for ext in ["png", "svg"] {
+            let p = out.join(format!("halting-car/figures/{fig}.{ext}"));
+            assert!(p.exists(), "{} missing", p.display());
+            assert!(report.contains(&format!("halting-car/figures/{fig}.png")));
+        }
+    }
+    // Not over an existing study without --resume.
+    let again = tiny(&out, "4", &[]);
+    assert_eq!(again.status.code(), Some(2), "{}", stderr(&again));
+    assert!(stderr(&again).contains("--resume"));
+    // --resume keeps every training stage.
+    let resumed = tiny(&out, "4", &["--resume"]);
+    assert!(resumed.status.success(), "{}", stderr(&resumed));
+    let v2: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("results.json")).unwrap()).unwrap();
+    let kept: Vec<bool> = v2["timings"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|t| t["reused"].as_bool().unwrap())
+        .collect();
+    assert_eq!(kept, [true, true, true, true, false, false]);
+    assert_eq!(
+        v["scenarios"], v2["scenarios"],
+        "same models, same evaluation seed, same numbers"
+    );
+    // --resume with other flags is refused.
+    let other = tiny(&out, "5", &["--resume"]);
+    assert_eq!(other.status.code(), Some(2));
+    assert!(
+        stderr(&other).contains("another configuration"),
+        "{}",
+        stderr(&other)
+    );
+    // eval refuses the run's models for another scenario.
+    let run = out.join("halting-car");
+    let e = nearmiss(&[
+        "eval",
+        "--scenario",
+        "merge",
+        "--run",
+        run.to_str().unwrap(),
+    ]);
+    assert_eq!(e.status.code(), Some(2));
+    assert!(stderr(&e).contains("halting-car"), "{}", stderr(&e));
+    // eval of the run itself, as JSON.
+    let e = nearmiss(&[
+        "eval",
+        "--scenario",
+        "halting-car",
+        "--run",
+        run.to_str().unwrap(),
+        "--episodes",
+        "10",
+        "--json",
+        "--out",
+        out.join("e.json").to_str().unwrap(),
+    ]);
+    assert!(e.status.success(), "{}", stderr(&e));
+    let j: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    assert_eq!(j["methods"]["timid"]["episodes"], 10);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn train_hl_user_errors() {
+    let o = nearmiss(&[
+        "train-hl",
+        "--scenario",
+        "halting-car",
+        "--low-level",
+        "/nonexistent/model",
+        "--out",
+        "/tmp/x",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("train-il"), "{}", stderr(&o));
+    let o = nearmiss(&["train-hl", "--scenario", "halting-car", "--out", "/tmp/x"]);
+    assert_eq!(o.status.code(), Some(2), "needs --low-level or --experts");
+    let o = nearmiss(&[
+        "train-hl",
+        "--scenario",
+        "halting-car",
+        "--experts",
+        "--out",
+        "/tmp/x",
+        "--learning-rate",
+        "-1",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+}
