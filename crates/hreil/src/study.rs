@@ -74,7 +74,7 @@ impl StudyConfig {
     /// of the whole pipeline in minutes.
     pub fn quick(seed: u64) -> Self {
         let mut switcher = SwitcherConfig::default();
-        switcher.ppo.total_timesteps = 100_000;
+        switcher.ppo.total_timesteps = 200_000;
         switcher.ppo.seed = seed;
         Self {
             preset: "quick".into(),
@@ -83,7 +83,7 @@ impl StudyConfig {
             scenarios: PAPER_SCENARIOS.iter().map(|s| s.to_string()).collect(),
             demonstrations_per_mode: 2_000,
             imitation: TrainConfig {
-                max_epochs: 15,
+                max_epochs: 20,
                 samples_per_epoch: 200_000,
                 seed,
                 ..TrainConfig::default()
@@ -104,7 +104,7 @@ impl StudyConfig {
             seed,
             ..TrainConfig::default()
         };
-        c.switcher.ppo.total_timesteps = 300_000;
+        c.switcher.ppo.total_timesteps = 500_000;
         c
     }
 }
