@@ -3,8 +3,9 @@
 //!
 //! Components are `ego.FIELD` or `VEHICLE.FIELD` (a vehicle named in the scenario file) with
 //! FIELD one of `x`, `y`, `vx`, `vy`, `speed`, `heading`, and for vehicles also `visible`
-//! (1 when seen, 0 when hidden or absent); `ego.progress` is the arc length along the ego's
-//! route and `t` the time in seconds. A hidden vehicle is *masked* (its terms read 0) and
+//! (1 when seen, 0 when hidden or absent) and `dx`, `dy`, `dvx`, `dvy` (position and velocity
+//! relative to the ego's, world axes: what an ego-centred sensor measures); `ego.progress` is the
+//! arc length along the ego's route and `t` the time in seconds. A hidden vehicle is *masked* (its terms read 0) and
 //! flagged (`visible` = 0), never dropped, so the layout is the same at every step.
 //! Noise is added to other vehicles' positions and velocities (speed is the norm of the noisy
 //! velocity); heading is observed without noise. The ego observes itself exactly.
@@ -30,6 +31,21 @@ pub enum Field {
     Visible,
     /// Arc length along the route, metres (ego only).
     Progress,
+    /// x relative to the ego, metres (vehicles only).
+    Dx,
+    /// y relative to the ego, metres (vehicles only).
+    Dy,
+    /// x velocity relative to the ego's, m/s (vehicles only).
+    Dvx,
+    /// y velocity relative to the ego's, m/s (vehicles only).
+    Dvy,
+}
+
+impl Field {
+    /// Whether the field is relative to the ego (and so undefined for the ego itself).
+    fn relative(self) -> bool {
+        matches!(self, Field::Dx | Field::Dy | Field::Dvx | Field::Dvy)
+    }
 }
 
 /// One observation component.
@@ -49,7 +65,7 @@ impl Component {
         if name == "t" {
             return Ok(Component::Time);
         }
-        let expected = "expected `t`, `ego.FIELD` or `VEHICLE.FIELD` with FIELD one of x, y, vx, vy, speed, heading, visible (vehicles), progress (ego)";
+        let expected = "expected `t`, `ego.FIELD` or `VEHICLE.FIELD` with FIELD one of x, y, vx, vy, speed, heading, visible, dx, dy, dvx, dvy (vehicles), progress (ego)";
         let Some((who, field)) = name.split_once('.') else {
             return Err(format!("observation component {name:?}: {expected}"));
         };
@@ -62,6 +78,10 @@ impl Component {
             "heading" => Field::Heading,
             "visible" => Field::Visible,
             "progress" => Field::Progress,
+            "dx" => Field::Dx,
+            "dy" => Field::Dy,
+            "dvx" => Field::Dvx,
+            "dvy" => Field::Dvy,
             _ => {
                 return Err(format!(
                     "observation component {name:?}: unknown field; {expected}"
@@ -72,6 +92,11 @@ impl Component {
             if field == Field::Visible {
                 return Err(format!(
                     "observation component {name:?}: the ego is always visible; {expected}"
+                ));
+            }
+            if field.relative() {
+                return Err(format!(
+                    "observation component {name:?}: relative fields are for other vehicles; {expected}"
                 ));
             }
             return Ok(Component::Ego(field));
@@ -125,6 +150,9 @@ impl Observation {
                 Component::Time => self.t,
                 Component::Ego(f) => field(&self.ego, f, self.ego_progress),
                 Component::Vehicle(i, Field::Visible) => self.vehicles[i].is_some() as u8 as f64,
+                Component::Vehicle(i, f) if f.relative() => {
+                    self.vehicles[i].map_or(0.0, |o| relative(&o, &self.ego, f))
+                }
                 Component::Vehicle(i, f) => self.vehicles[i].map_or(0.0, |o| field(&o, f, 0.0)),
             };
             self.values.push(v as f32);
@@ -142,6 +170,19 @@ fn field(o: &VehicleObs, f: Field, progress: f64) -> f64 {
         Field::Heading => o.heading,
         Field::Visible => 1.0,
         Field::Progress => progress,
+        // Relative fields need the ego: see `relative`.
+        Field::Dx | Field::Dy | Field::Dvx | Field::Dvy => 0.0,
+    }
+}
+
+/// A relative field of `o` seen from `ego`.
+fn relative(o: &VehicleObs, ego: &VehicleObs, f: Field) -> f64 {
+    match f {
+        Field::Dx => o.position.x - ego.position.x,
+        Field::Dy => o.position.y - ego.position.y,
+        Field::Dvx => o.velocity.x - ego.velocity.x,
+        Field::Dvy => o.velocity.y - ego.velocity.y,
+        _ => field(o, f, 0.0),
     }
 }
 
@@ -160,6 +201,11 @@ mod tests {
         assert_eq!(Component::parse("t", &v), Ok(Component::Time));
         assert!(Component::parse("ego.visible", &v).is_err());
         assert!(Component::parse("ado.progress", &v).is_err());
+        assert_eq!(
+            Component::parse("ado.dvy", &v),
+            Ok(Component::Vehicle(0, Field::Dvy))
+        );
+        assert!(Component::parse("ego.dy", &v).is_err());
         assert!(Component::parse("bus.x", &v)
             .unwrap_err()
             .contains("no vehicle named \"bus\""));
@@ -192,5 +238,32 @@ mod tests {
         });
         o.fill_values(&layout);
         assert_eq!(o.values, vec![1.0, 7.0, 2.0]);
+    }
+
+    #[test]
+    fn relative_fields_subtract_the_ego() {
+        let layout = [
+            Component::Vehicle(0, Field::Dx),
+            Component::Vehicle(0, Field::Dy),
+            Component::Vehicle(0, Field::Dvy),
+        ];
+        let mut o = Observation {
+            vehicles: vec![None],
+            ego: VehicleObs {
+                position: Point::new(24.0, 50.0),
+                velocity: Point::new(0.0, 10.0),
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        o.fill_values(&layout);
+        assert_eq!(o.values, vec![0.0, 0.0, 0.0], "hidden: masked");
+        o.vehicles[0] = Some(VehicleObs {
+            position: Point::new(20.0, 62.5),
+            velocity: Point::new(0.0, 14.0),
+            ..Default::default()
+        });
+        o.fill_values(&layout);
+        assert_eq!(o.values, vec![-4.0, 12.5, 4.0]);
     }
 }
