@@ -2,7 +2,11 @@
 # The closed-loop imitation table: for each scenario, collect EPISODES demonstrations per mode,
 # train the branched network and the plain IL baseline, and run 1,000 mixed-setting episodes of
 # every expert, every learned mode and IL on the same seeds.
-# Usage: scripts/imitation_study.sh OUT_DIR [EPISODES] [SCENARIO ...]
+# With DAGGER_ROUNDS=N (default 0), the branched network then goes through N DAgger rounds: each
+# learned mode drives EPISODES episodes (seed 1 + round) while its expert labels them
+# (`collect --driver`), and the network is retrained on all the data so far (the plain IL
+# baseline stays the paper's: trained once on the expert demonstrations).
+# Usage: [DAGGER_ROUNDS=N] scripts/imitation_study.sh OUT_DIR [EPISODES] [SCENARIO ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:?usage: imitation_study.sh OUT_DIR [EPISODES] [SCENARIO ...]}
@@ -18,8 +22,18 @@ for s in $scenarios; do
     $bin collect --scenario "$s" --mode "$m" --episodes "$episodes" --seed 1 --out "$d/$m.parquet" --quiet
   done
   /usr/bin/time -f "%e" -o "$d/coil.seconds" $bin train-il --scenario "$s" --data "$d/aggressive.parquet" --data "$d/timid.parquet" --out "$d/coil" --quiet > "$d/coil.log"
+  data=(--data "$d/aggressive.parquet" --data "$d/timid.parquet")
+  for r in $(seq 1 "${DAGGER_ROUNDS:-0}"); do
+    prev="$d/coil"; [ "$r" -gt 1 ] && prev="$d/coil-dagger$((r - 1))"
+    for m in aggressive timid; do
+      $bin collect --scenario "$s" --mode "$m" --driver "mode:$prev:$m" --episodes "$episodes" --seed $((1 + r)) --out "$d/$m-dagger$r.parquet" --quiet
+      data+=(--data "$d/$m-dagger$r.parquet")
+    done
+    /usr/bin/time -f "%e" -o "$d/coil-dagger$r.seconds" $bin train-il --scenario "$s" "${data[@]}" --out "$d/coil-dagger$r" --quiet > "$d/coil-dagger$r.log"
+  done
+  coil="$d/coil"; [ "${DAGGER_ROUNDS:-0}" -gt 0 ] && coil="$d/coil-dagger${DAGGER_ROUNDS}"
   /usr/bin/time -f "%e" -o "$d/il.seconds" $bin train-il --scenario "$s" --data "$d/aggressive.parquet" --data "$d/timid.parquet" --out "$d/il" --plain --quiet > "$d/il.log"
-  for p in aggressive timid "mode:$d/coil:aggressive" "mode:$d/coil:timid" "il:$d/il"; do
+  for p in aggressive timid "mode:$coil:aggressive" "mode:$coil:timid" "il:$d/il"; do
     $bin run --scenario "$s" --policy "$p" --episodes 1000 --seed 0 --json
   done > "$d/eval.jsonl"
   rm -f "$d"/*.parquet

@@ -10,6 +10,11 @@
 //! configuration, never on the thread count, so the file is byte-identical for any number of
 //! threads.
 //!
+//! With a *driver* ([`Driver`]), another policy (a learned mode) drives and the mode's expert,
+//! fed the same observations, labels every step with the action it would have taken: the data
+//! of a DAgger iteration (Ross et al. 2011). The `steer` and `accel` columns then hold the
+//! expert's labels, not the applied actions.
+//!
 //! The data file and its sidecar are written to temporary files next to their targets and
 //! renamed into place only when complete.
 
@@ -23,7 +28,8 @@ use arrow_array::{
     UInt32Array, UInt64Array, UInt8Array,
 };
 use arrow_schema::{DataType, SchemaRef};
-use nearmiss_scenarios::{run_episode, Env, Policy, Scenario, Setting, SettingChoice};
+use nearmiss_scenarios::rng::{episode_rng, Stream};
+use nearmiss_scenarios::{run_episode, Env, Expert, Policy, Scenario, Setting, SettingChoice};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::metadata::KeyValue;
@@ -69,6 +75,18 @@ impl CollectConfig {
         }
     }
 }
+
+/// A policy that drives while the expert labels ([`collect`] with `Some(driver)`).
+pub struct Driver<'a> {
+    /// Its name, recorded in the sidecar (e.g. `mode:models/coil:timid`).
+    pub name: String,
+    /// Makes a fresh copy (one per worker group).
+    pub make: &'a (dyn Fn() -> Box<dyn Policy> + Sync),
+}
+
+/// Master-seed offset of the labelling expert's own generator (its perturbations must not
+/// share the driver's draws).
+const LABEL_SEED: u64 = 0x6C61_6265_6C73_0001;
 
 /// What [`collect`] wrote.
 #[derive(Clone, Debug, PartialEq)]
@@ -144,6 +162,7 @@ fn sidecar_for(scenario: &Scenario, config: &CollectConfig) -> Sidecar {
         },
         chunk_episodes: config.chunk_episodes,
         compression: format!("zstd({})", config.zstd_level),
+        driver: None,
     }
 }
 
@@ -224,16 +243,23 @@ impl Columns {
 }
 
 /// Runs one episode with [`run_episode`] (so it is exactly the episode `nearmiss run` plays),
-/// appending a row per step to `cols`; returns the number of steps.
-fn record_episode<P: Policy>(
+/// appending a row per step to `cols`; returns the number of steps. With `labeller`, the rows'
+/// actions are its actions on the same observations instead of the applied ones.
+fn record_episode<P: Policy + ?Sized>(
     env: &mut Env,
     policy: &mut P,
+    mut labeller: Option<&mut Expert>,
     seed: u64,
     episode: u64,
     mode: u8,
     cols: &mut Columns,
 ) -> Result<u32, DemosError> {
     let mut step = 0u32;
+    let scenario_name = env.scenario().name().to_string();
+    let mut label_rng = episode_rng(seed ^ LABEL_SEED, &scenario_name, episode, Stream::Policy);
+    if let Some(l) = labeller.as_deref_mut() {
+        l.reset(&mut label_rng);
+    }
     let summary = run_episode(env, policy, seed, episode, |rec| {
         let (obs, out) = (rec.observation, rec.outcome);
         cols.episode.push(episode);
@@ -246,8 +272,12 @@ fn record_episode<P: Policy>(
         for (c, &v) in cols.obs.iter_mut().zip(&obs.values) {
             c.push(v);
         }
-        cols.steer.push(out.info.applied.steering as f32);
-        cols.accel.push(out.info.applied.acceleration as f32);
+        let action = match labeller.as_deref_mut() {
+            Some(l) => l.act(obs, &mut label_rng),
+            None => out.info.applied,
+        };
+        cols.steer.push(action.steering as f32);
+        cols.accel.push(action.acceleration as f32);
         cols.mode_index.push(mode);
         cols.reward.push(out.reward as f32);
         cols.terminated.push(out.terminated);
@@ -260,26 +290,33 @@ fn record_episode<P: Policy>(
     Ok(summary.steps)
 }
 
-/// Episodes `first..end` (one group) with a fresh environment and expert.
+/// Episodes `first..end` (one group) with a fresh environment and expert (and driver).
 fn record_group(
     scenario: &Arc<Scenario>,
     config: &CollectConfig,
+    driver: Option<&Driver<'_>>,
     first: u64,
     end: u64,
     capacity: usize,
 ) -> Result<Columns, DemosError> {
     let mut env = Env::new(Arc::clone(scenario), config.setting);
-    let mut policy = scenario.expert(config.mode);
+    let mut expert = scenario.expert(config.mode);
+    let mut driving = driver.map(|d| (d.make)());
     let mut cols = Columns::new(scenario.layout.len(), capacity);
     for e in first..end {
-        record_episode(
-            &mut env,
-            &mut policy,
-            config.seed,
-            e,
-            config.mode as u8,
-            &mut cols,
-        )?;
+        let mode = config.mode as u8;
+        match driving.as_deref_mut() {
+            Some(p) => record_episode(
+                &mut env,
+                p,
+                Some(&mut expert),
+                config.seed,
+                e,
+                mode,
+                &mut cols,
+            )?,
+            None => record_episode(&mut env, &mut expert, None, config.seed, e, mode, &mut cols)?,
+        };
     }
     Ok(cols)
 }
@@ -315,12 +352,13 @@ fn writer_properties(schema: &SchemaRef, zstd_level: i32) -> Result<WriterProper
 }
 
 /// Collects `config.episodes` episodes of `scenario` under the expert of mode `config.mode`
-/// into `out` (Parquet) and its sidecar ([`sidecar::sidecar_path`]), replacing both
-/// atomically. `progress` is called (from any thread) with the number of episodes just
-/// finished. Runs on the current rayon pool.
+/// (or under `driver`, labelled by that expert) into `out` (Parquet) and its sidecar
+/// ([`sidecar::sidecar_path`]), replacing both atomically. `progress` is called (from any
+/// thread) with the number of episodes just finished. Runs on the current rayon pool.
 pub fn collect(
     scenario: &Arc<Scenario>,
     config: &CollectConfig,
+    driver: Option<&Driver<'_>>,
     out: &Path,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<CollectSummary, DemosError> {
@@ -348,6 +386,7 @@ pub fn collect(
         }
     }
     let mut sidecar = sidecar_for(scenario, config);
+    sidecar.driver = driver.map(|d| d.name.clone());
     let schema = schema::arrow_schema(&sidecar.observation.columns);
     let props = writer_properties(&schema, config.zstd_level)?;
     let settings: ArrayRef = Arc::new(StringArray::from(SETTINGS.to_vec()));
@@ -401,7 +440,7 @@ pub fn collect(
             let parts: Result<Vec<Columns>, DemosError> = groups
                 .par_iter()
                 .map(|&(a, b)| {
-                    let cols = record_group(scenario, config, a, b, capacity)?;
+                    let cols = record_group(scenario, config, driver, a, b, capacity)?;
                     progress(b - a);
                     Ok(cols)
                 })
@@ -459,7 +498,6 @@ pub fn collect(
 #[cfg(test)]
 mod tests {
     use super::*;
-    use nearmiss_scenarios::rng::{episode_rng, Stream};
     use nearmiss_scenarios::BUILTIN;
 
     fn scenario(name: &str) -> Arc<Scenario> {
@@ -477,7 +515,7 @@ mod tests {
                     setting: SettingChoice::Mixed,
                     ..CollectConfig::new(mode, 11, 40)
                 };
-                let cols = record_group(&s, &config, 0, 40, 0).unwrap();
+                let cols = record_group(&s, &config, None, 0, 40, 0).unwrap();
                 let mut env = Env::new(Arc::clone(&s), config.setting);
                 let mut policy = s.expert(mode);
                 let mut row = 0usize;
@@ -512,11 +550,54 @@ mod tests {
         }
     }
 
+    /// With a driver, the rows are the driver's states labelled by the expert: a driver that
+    /// never steers keeps the merge ego in its lane, while the labels ask to change lanes.
+    #[test]
+    fn a_driver_drives_and_the_expert_labels() {
+        struct Straight;
+        impl Policy for Straight {
+            fn reset(&mut self, _: &mut nearmiss_scenarios::rng::Rng) {}
+            fn act(
+                &mut self,
+                _: &nearmiss_scenarios::Observation,
+                _: &mut nearmiss_scenarios::rng::Rng,
+            ) -> nearmiss_sim::Control {
+                nearmiss_sim::Control::new(0.0, 0.0)
+            }
+        }
+        let s = scenario("merge");
+        let config = CollectConfig::new(0, 3, 8);
+        let make = || Box::new(Straight) as Box<dyn Policy>;
+        let driver = Driver {
+            name: "straight".into(),
+            make: &make,
+        };
+        let cols = record_group(&s, &config, Some(&driver), 0, 8, 0).unwrap();
+        let x = s
+            .component_names()
+            .iter()
+            .position(|c| c == "ego.x")
+            .unwrap();
+        assert!(
+            cols.obs[x].iter().all(|&v| v == 24.0),
+            "the driver never steers"
+        );
+        assert!(
+            cols.steer.iter().any(|&u| u > 0.1),
+            "the expert's labels steer into the through lane"
+        );
+        let plain = record_group(&s, &config, None, 0, 8, 0).unwrap();
+        assert!(
+            plain.obs[x].iter().any(|&v| v < 23.0),
+            "the expert itself merges"
+        );
+    }
+
     #[test]
     fn first_row_holds_the_reset_observation() {
         let s = scenario("halting-car");
         let config = CollectConfig::new(0, 5, 1);
-        let cols = record_group(&s, &config, 3, 4, 0).unwrap();
+        let cols = record_group(&s, &config, None, 3, 4, 0).unwrap();
         let mut env = Env::new(Arc::clone(&s), config.setting);
         let obs = env
             .reset(episode_rng(5, s.name(), 3, Stream::Environment))
@@ -562,7 +643,7 @@ mod tests {
             CollectConfig::new(7, 0, 10),
         ];
         for c in bad {
-            let e = collect(&s, &c, &out, &|_| {}).unwrap_err();
+            let e = collect(&s, &c, None, &out, &|_| {}).unwrap_err();
             assert!(matches!(e, DemosError::InvalidOptions(_)), "{e}");
             assert!(!out.exists());
         }

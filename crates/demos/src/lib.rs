@@ -16,7 +16,7 @@ pub mod read;
 pub mod schema;
 pub mod sidecar;
 
-pub use collect::{collect, mode_index, CollectConfig, CollectSummary};
+pub use collect::{collect, mode_index, CollectConfig, CollectSummary, Driver};
 pub use error::DemosError;
 pub use read::{read_demos, read_sidecar, Demos};
 pub use sidecar::{fnv1a64, sidecar_path, Sidecar};

@@ -47,6 +47,11 @@ pub struct Sidecar {
     pub chunk_episodes: u64,
     /// Compression codec of the data pages.
     pub compression: String,
+    /// The policy that drove, when it was not the demonstrating mode's expert (`nearmiss collect
+    /// --driver`): the rows then hold the states that policy visited, labelled with the
+    /// expert's actions (DAgger). Absent for plain expert demonstrations.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub driver: Option<String>,
 }
 
 /// Where the scenario came from.

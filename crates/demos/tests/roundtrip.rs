@@ -23,7 +23,7 @@ fn collect_quietly(
     c: &CollectConfig,
     out: &Path,
 ) -> nearmiss_demos::CollectSummary {
-    collect(s, c, out, &|_| {}).unwrap_or_else(|e| panic!("{e}"))
+    collect(s, c, None, out, &|_| {}).unwrap_or_else(|e| panic!("{e}"))
 }
 
 /// Files in `d` other than the ones named.
@@ -42,7 +42,7 @@ fn round_trip_of_halting_car_aggressive() {
     let out = d.join("aggressive.parquet");
     let config = CollectConfig::new(0, 3, 50);
     let done = std::sync::atomic::AtomicU64::new(0);
-    let summary = collect(&s, &config, &out, &|n| {
+    let summary = collect(&s, &config, None, &out, &|n| {
         done.fetch_add(n, std::sync::atomic::Ordering::Relaxed);
     })
     .unwrap();
@@ -336,7 +336,7 @@ fn a_failed_collection_leaves_the_old_files_and_no_temporaries() {
     };
     let failed = std::panic::catch_unwind(|| {
         let calls = std::sync::atomic::AtomicU32::new(0);
-        collect(&s, &c, &out, &|_| {
+        collect(&s, &c, None, &out, &|_| {
             if calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed) == 5 {
                 panic!("interrupted");
             }
@@ -351,10 +351,10 @@ fn a_failed_collection_leaves_the_old_files_and_no_temporaries() {
     );
 
     // A missing directory is an I/O error and creates nothing.
-    let e = collect(&s, &c, &d.join("no/such/dir/x.parquet"), &|_| {}).unwrap_err();
+    let e = collect(&s, &c, None, &d.join("no/such/dir/x.parquet"), &|_| {}).unwrap_err();
     assert!(matches!(e, DemosError::Io { .. }), "{e}");
     // A directory as the target is refused up front.
-    let e = collect(&s, &c, &d, &|_| {}).unwrap_err();
+    let e = collect(&s, &c, None, &d, &|_| {}).unwrap_err();
     assert!(matches!(e, DemosError::InvalidOptions(_)), "{e}");
     std::fs::remove_dir_all(&d).unwrap();
 }

@@ -22,7 +22,7 @@ fn demos(s: &Arc<Scenario>, dir: &Path, episodes: u64) -> Vec<PathBuf> {
     (0..s.mode_count())
         .map(|m| {
             let path = dir.join(format!("{m}.parquet"));
-            collect(s, &CollectConfig::new(m, 1, episodes), &path, &|_| {}).unwrap();
+            collect(s, &CollectConfig::new(m, 1, episodes), None, &path, &|_| {}).unwrap();
             path
         })
         .collect()

@@ -4,7 +4,7 @@ use crate::commands::run::{load_scenario, SettingArg};
 use crate::error::UserError;
 use crate::user_bail;
 use anyhow::Result;
-use nearmiss_demos::{collect, mode_index, CollectConfig, DemosError};
+use nearmiss_demos::{collect, mode_index, CollectConfig, DemosError, Driver};
 use nearmiss_scenarios::SettingChoice;
 use std::path::PathBuf;
 
@@ -36,6 +36,11 @@ pub struct Args {
     /// Which settings to sample.
     #[arg(long, value_enum, default_value = "mixed")]
     pub setting: SettingArg,
+    /// Let this policy drive (e.g. `mode:DIR:timid`, a learned mode) while the --mode expert,
+    /// fed the same observations, labels every step with its own action: the data of a DAgger
+    /// iteration. Train on it together with the expert's own demonstrations.
+    #[arg(long, value_name = "POLICY")]
+    pub driver: Option<String>,
     /// No progress bar and no summary.
     #[arg(long)]
     pub quiet: bool,
@@ -79,7 +84,21 @@ pub fn run(args: Args) -> Result<()> {
         args.quiet,
     );
     let start = std::time::Instant::now();
-    let result = collect(&scenario, &config, &args.out, &|n| bar.inc(n));
+    let source = match &args.driver {
+        Some(name) => Some(
+            nearmiss_hreil::resolve(&scenario, name)
+                .map_err(|e| anyhow::Error::new(UserError(e.to_string())))?,
+        ),
+        None => None,
+    };
+    let make = || source.as_ref().expect("a driver").make();
+    let driver = args.driver.as_ref().map(|name| Driver {
+        name: name.clone(),
+        make: &make,
+    });
+    let result = collect(&scenario, &config, driver.as_ref(), &args.out, &|n| {
+        bar.inc(n)
+    });
     bar.finish_and_clear();
     let summary = result?;
     let secs = start.elapsed().as_secs_f64();
