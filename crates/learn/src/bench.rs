@@ -22,6 +22,8 @@ pub struct LearnBench {
     pub fast_forward_256_us: f64,
     /// The hand-written forward of one sample, microseconds.
     pub fast_forward_1_us: f64,
+    /// The batched hand-written forward of a batch of 256 (branches alternating), microseconds.
+    pub batched_forward_256_us: f64,
 }
 
 /// Measures on synthetic data of `inputs` features and two branches.
@@ -93,6 +95,17 @@ pub fn measure(inputs: usize, samples: usize) -> LearnBench {
         }
     }
     let fast_forward_256_us = t.elapsed().as_secs_f64() * 1e6 / reps as f64;
+    let branch: Vec<usize> = (0..256).map(|r| r % 2).collect();
+    let mut outs = vec![0f32; 256 * 2];
+    let mut scratch = crate::inference::BatchScratch::default();
+    fast.forward_batch(&batch, &branch, &mut outs, &mut scratch); // warm the scratch
+    let reps = 2000;
+    let t = Instant::now();
+    for _ in 0..reps {
+        fast.forward_batch(black_box(&batch), &branch, &mut outs, &mut scratch);
+        black_box(&outs);
+    }
+    let batched_forward_256_us = t.elapsed().as_secs_f64() * 1e6 / reps as f64;
     LearnBench {
         inputs,
         train_samples_per_sec,
@@ -100,5 +113,6 @@ pub fn measure(inputs: usize, samples: usize) -> LearnBench {
         burn_forward_256_us,
         fast_forward_256_us,
         fast_forward_1_us: fast_forward_256_us / 256.0,
+        batched_forward_256_us,
     }
 }

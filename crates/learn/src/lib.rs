@@ -22,7 +22,7 @@ pub use error::LearnError;
 pub use imitation::{
     train, Checkpointing, Dataset, EpochLog, Heads, Normalizer, Progress, TrainConfig, Trained,
 };
-pub use inference::InferenceMlp;
+pub use inference::{BatchScratch, InferenceMlp};
 pub use network::{BranchedMlp, NetworkShape};
 
 /// The device training uses by default: burn's Flex CPU backend.

@@ -232,6 +232,10 @@ fn learn(args: LearnArgs) -> Result<()> {
         println!("  burn forward, 256    {:>10.1} µs", m.burn_forward_256_us);
         println!("  fast forward, 256    {:>10.1} µs", m.fast_forward_256_us);
         println!("  fast forward, 1      {:>10.3} µs", m.fast_forward_1_us);
+        println!(
+            "  batched forward, 256 {:>10.1} µs",
+            m.batched_forward_256_us
+        );
     }
     Ok(())
 }
