@@ -19,15 +19,16 @@
 use crate::evaluation::{
     self, is_difficult, EvalConfig, MethodResult, MethodSummary, Models, Recording,
 };
-use crate::low_level::{train_low_level, ModelError};
+use crate::low_level::{train_low_level, LowLevelModel, ModelError};
 use crate::switcher::{run_paths, train_switcher, SwitcherConfig, SwitcherError};
-use nearmiss_demos::{collect, CollectConfig};
+use nearmiss_demos::{collect, CollectConfig, Driver};
 use nearmiss_figures as fig;
 use nearmiss_learn::checkpoint::write_atomically;
 use nearmiss_learn::{LearnError, TrainConfig};
 use nearmiss_scenarios::{Env, Scenario, SettingChoice, SpecError};
 use nearmiss_sim::{Body, EntityKind};
 use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -67,9 +68,23 @@ pub struct StudyConfig {
     pub completion_runs: u64,
     /// Episodes per method recorded for the speed and trajectory figures.
     pub recorded_episodes: u64,
+    /// DAgger rounds after the first CoIL training, per scenario (absent: none). Each round
+    /// lets every learned mode drive `demonstrations_per_mode` episodes labelled by its expert
+    /// and retrains the CoIL network on everything so far; Merge needs one (docs/imitation.md).
+    pub dagger_rounds: BTreeMap<String, u32>,
 }
 
 impl StudyConfig {
+    /// DAgger rounds for `scenario`.
+    pub fn rounds(&self, scenario: &str) -> u32 {
+        self.dagger_rounds.get(scenario).copied().unwrap_or(0)
+    }
+
+    /// Stages of `scenario` (with DAgger where configured).
+    pub fn stage_count(&self, scenario: &str) -> usize {
+        Stage::ALL.len() + usize::from(self.rounds(scenario) > 0)
+    }
+
     /// The quick preset: small demonstration sets and short training, for a demonstration
     /// of the whole pipeline in minutes.
     pub fn quick(seed: u64) -> Self {
@@ -92,6 +107,7 @@ impl StudyConfig {
             eval_episodes: 100,
             completion_runs: 500,
             recorded_episodes: 40,
+            dagger_rounds: BTreeMap::from([("merge".to_string(), 1)]),
         }
     }
 
@@ -117,6 +133,8 @@ pub enum Stage {
     Collect,
     /// The branched CoIL network.
     TrainCoil,
+    /// DAgger rounds for the CoIL network (only where configured).
+    Dagger,
     /// The plain IL baseline.
     TrainIl,
     /// The H-ReIL switcher.
@@ -128,7 +146,8 @@ pub enum Stage {
 }
 
 impl Stage {
-    /// All stages, in order.
+    /// The stages every scenario goes through, in order (DAgger follows TrainCoil where
+    /// configured).
     pub const ALL: [Stage; 6] = [
         Stage::Collect,
         Stage::TrainCoil,
@@ -143,6 +162,7 @@ impl Stage {
         match self {
             Stage::Collect => "collect",
             Stage::TrainCoil => "train-il (CoIL)",
+            Stage::Dagger => "DAgger (CoIL)",
             Stage::TrainIl => "train-il (plain IL)",
             Stage::TrainHl => "train-hl (PPO)",
             Stage::Eval => "eval",
@@ -284,11 +304,11 @@ pub fn run_study(
         .map(|s| Scenario::load(s).map(Arc::new))
         .collect::<Result<_, _>>()?;
     prepare_output(out, config, resume)?;
-    let total = scenarios.len() * Stage::ALL.len();
+    let total = scenarios.iter().map(|s| config.stage_count(s.name())).sum();
+    let mut stage_at = 0;
     let mut timings = Vec::new();
     let mut outcomes = Vec::new();
-    for (si, scenario) in scenarios.iter().enumerate() {
-        let mut stage_at = si * Stage::ALL.len();
+    for scenario in &scenarios {
         let mut ctx = ScenarioRun {
             scenario,
             dir: out.join(scenario.name()),
@@ -386,6 +406,31 @@ impl ScenarioRun<'_> {
         Ok(())
     }
 
+    /// Trains a low-level network on `files` into `dir` as stage `stage`.
+    fn train_network(
+        &mut self,
+        stage: Stage,
+        files: &[PathBuf],
+        dir: &Path,
+        plain: bool,
+    ) -> Result<(), StudyError> {
+        let s = Arc::clone(self.scenario);
+        let marker = dir.join("model.json");
+        self.stage(stage, Some(&marker), |me| {
+            let epochs = me.config.imitation.max_epochs as f64;
+            let resume = me.resume && dir.join("checkpoints").join("checkpoint.json").exists();
+            train_low_level(&s, files, dir, plain, &me.config.imitation, resume, |p| {
+                if let nearmiss_learn::Progress::Epoch(e, v) = p {
+                    (me.on_event)(StudyEvent::Progress(
+                        e as f64 / epochs,
+                        format!("epoch {e} · validation L1 {v:.4}"),
+                    ));
+                }
+            })?;
+            Ok(())
+        })
+    }
+
     fn run(&mut self) -> Result<ScenarioOutcome, StudyError> {
         let s = Arc::clone(self.scenario);
         let data = self.dir.join("data");
@@ -402,7 +447,7 @@ impl ScenarioRun<'_> {
                 let cfg = CollectConfig::new(i, me.config.seed, me.config.demonstrations_per_mode);
                 let n = me.config.demonstrations_per_mode.max(1) as f64;
                 let k = files.len() as f64;
-                collect(&s, &cfg, f, &|_| {})?;
+                collect(&s, &cfg, None, f, &|_| {})?;
                 (me.on_event)(StudyEvent::Progress(
                     (i + 1) as f64 / k,
                     format!("{} × {} episodes", i + 1, n as u64),
@@ -410,25 +455,50 @@ impl ScenarioRun<'_> {
             }
             Ok(())
         })?;
-        for (stage, dir, plain) in [
-            (Stage::TrainCoil, &coil, false),
-            (Stage::TrainIl, &il, true),
-        ] {
-            let marker = dir.join("model.json");
-            self.stage(stage, Some(&marker), |me| {
-                let epochs = me.config.imitation.max_epochs as f64;
-                let resume = me.resume && dir.join("checkpoints").join("checkpoint.json").exists();
-                train_low_level(&s, &files, dir, plain, &me.config.imitation, resume, |p| {
-                    if let nearmiss_learn::Progress::Epoch(e, v) = p {
-                        (me.on_event)(StudyEvent::Progress(
-                            e as f64 / epochs,
-                            format!("epoch {e} · validation L1 {v:.4}"),
-                        ));
+        let rounds = self.config.rounds(s.name());
+        let models_dir = self.dir.join("models");
+        let round_dir = |r: u32| {
+            if r == rounds {
+                coil.clone()
+            } else {
+                models_dir.join(format!("coil-round{r}"))
+            }
+        };
+        self.train_network(Stage::TrainCoil, &files, &round_dir(0), false)?;
+        if rounds > 0 {
+            self.stage(Stage::Dagger, Some(&coil.join("model.json")), |me| {
+                let mut all = files.clone();
+                for r in 1..=rounds {
+                    let current = round_dir(r - 1);
+                    let model = LowLevelModel::load(&current, &s)?;
+                    for (i, mode) in modes.iter().enumerate() {
+                        let make = || {
+                            Box::new(model.branch_policy(i)) as Box<dyn nearmiss_scenarios::Policy>
+                        };
+                        let driver = Driver {
+                            name: format!("mode:{}:{mode}", current.display()),
+                            make: &make,
+                        };
+                        let f = data.join(format!("dagger{r}-{mode}.parquet"));
+                        let cfg = CollectConfig::new(
+                            i,
+                            me.config.seed.wrapping_add(r as u64),
+                            me.config.demonstrations_per_mode,
+                        );
+                        collect(&s, &cfg, Some(&driver), &f, &|_| {})?;
+                        all.push(f);
                     }
-                })?;
+                    (me.on_event)(StudyEvent::Progress(
+                        (r as f64 - 0.5) / rounds as f64,
+                        format!("round {r}: retraining on {} files", all.len()),
+                    ));
+                    let cfg = &me.config.imitation;
+                    train_low_level(&s, &all, &round_dir(r), false, cfg, false, |_| {})?;
+                }
                 Ok(())
             })?;
         }
+        self.train_network(Stage::TrainIl, &files, &il, true)?;
         let marker = hreil.join("model.json");
         self.stage(Stage::TrainHl, Some(&marker), |me| {
             let total = me.config.switcher.ppo.total_timesteps.max(1) as f64;

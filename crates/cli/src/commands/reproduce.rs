@@ -71,7 +71,7 @@ pub fn run(args: Args) -> Result<()> {
     {
         user_bail!("--demonstrations must be ≥ 64 and --timesteps, --eval-episodes ≥ 1");
     }
-    let stages = config.scenarios.len() * nearmiss_hreil::study::Stage::ALL.len();
+    let stages: usize = config.scenarios.iter().map(|s| config.stage_count(s)).sum();
     let bar = crate::progress::bar(
         stages as u64,
         "[{bar:25}] {pos}/{len} stages · {msg} · {elapsed}",
