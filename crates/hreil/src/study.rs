@@ -72,12 +72,25 @@ pub struct StudyConfig {
     /// lets every learned mode drive `demonstrations_per_mode` episodes labelled by its expert
     /// and retrains the CoIL network on everything so far; Merge needs one (docs/imitation.md).
     pub dagger_rounds: BTreeMap<String, u32>,
+    /// PPO timesteps per scenario where they differ from `switcher.ppo.total_timesteps`.
+    /// Merge's gain from switching is small next to its collisions, and PPO needs more steps
+    /// to find it (docs/hreil.md).
+    pub switcher_timesteps: BTreeMap<String, u64>,
 }
 
 impl StudyConfig {
     /// DAgger rounds for `scenario`.
     pub fn rounds(&self, scenario: &str) -> u32 {
         self.dagger_rounds.get(scenario).copied().unwrap_or(0)
+    }
+
+    /// The high-level training configuration for `scenario`.
+    pub fn switcher_for(&self, scenario: &str) -> SwitcherConfig {
+        let mut c = self.switcher.clone();
+        if let Some(&t) = self.switcher_timesteps.get(scenario) {
+            c.ppo.total_timesteps = t;
+        }
+        c
     }
 
     /// Stages of `scenario` (with DAgger where configured).
@@ -108,6 +121,7 @@ impl StudyConfig {
             completion_runs: 500,
             recorded_episodes: 40,
             dagger_rounds: BTreeMap::from([("merge".to_string(), 1)]),
+            switcher_timesteps: BTreeMap::from([("merge".to_string(), 1_000_000)]),
         }
     }
 
@@ -120,7 +134,8 @@ impl StudyConfig {
             seed,
             ..TrainConfig::default()
         };
-        c.switcher.ppo.total_timesteps = 500_000;
+        c.switcher.ppo.total_timesteps = 1_000_000;
+        c.switcher_timesteps = BTreeMap::from([("merge".to_string(), 2_000_000)]);
         c
     }
 }
@@ -501,13 +516,14 @@ impl ScenarioRun<'_> {
         self.train_network(Stage::TrainIl, &files, &il, true)?;
         let marker = hreil.join("model.json");
         self.stage(Stage::TrainHl, Some(&marker), |me| {
-            let total = me.config.switcher.ppo.total_timesteps.max(1) as f64;
+            let switcher = me.config.switcher_for(s.name());
+            let total = switcher.ppo.total_timesteps.max(1) as f64;
             let resume = me.resume
                 && hreil
                     .join("checkpoints")
                     .join("ppo-checkpoint.json")
                     .exists();
-            train_switcher(&s, Some(&coil), &hreil, &me.config.switcher, resume, |u| {
+            train_switcher(&s, Some(&coil), &hreil, &switcher, resume, |u| {
                 (me.on_event)(StudyEvent::Progress(
                     u.global_step as f64 / total,
                     format!(
@@ -888,11 +904,12 @@ fn write_report(
     ));
     r.push_str(&format!(
         "{} scenarios; {} demonstration episodes per mode; H-ReIL trained for {} high-level \
-         steps; {} evaluation episodes per method (seed {}, mixed settings, the same episodes \
+         steps (per-scenario exceptions: {:?}); {} evaluation episodes per method (seed {}, mixed settings, the same episodes \
          for every method). Total wall time {:.1} s.\n\n",
         outcome.scenarios.len(),
         config.demonstrations_per_mode,
         config.switcher.ppo.total_timesteps,
+        config.switcher_timesteps,
         config.eval_episodes,
         config.eval_seed,
         outcome.seconds

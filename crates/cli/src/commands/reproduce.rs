@@ -32,7 +32,7 @@ pub struct Args {
     /// Override the preset's demonstration episodes per mode.
     #[arg(long)]
     demonstrations: Option<u64>,
-    /// Override the preset's PPO timesteps.
+    /// Override the preset's PPO timesteps (for every scenario).
     #[arg(long)]
     timesteps: Option<u64>,
     /// Override the preset's evaluation episodes per method.
@@ -61,6 +61,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(n) = args.timesteps {
         config.switcher.ppo.total_timesteps = n;
+        config.switcher_timesteps.clear();
     }
     if let Some(n) = args.eval_episodes {
         config.eval_episodes = n;
