@@ -25,3 +25,22 @@ python3 tests/carlo_reference/carlo_reference.py --nearmiss target/release/nearm
 
 echo "== CLI smoke: the README's demo"
 NEARMISS_BIN=target/release/nearmiss bash scripts/demo.sh "$(mktemp -d)"
+
+echo "== Python package (python/): venv, pip install ./python, pytest"
+# A virtual environment CI may keep between runs (NEARMISS_VENV overrides where); it is rebuilt
+# if it does not work. `pip install ./python` builds the extension with maturin in this
+# workspace's target/, reusing what `cargo test` compiled above.
+venv="${NEARMISS_VENV:-$HOME/.cache/nearmiss-venv}"
+if ! "$venv/bin/python" -c 'import sys; assert sys.version_info >= (3, 10)' 2>/dev/null; then
+    if [ -e "$venv" ] && [ ! -f "$venv/pyvenv.cfg" ]; then
+        echo "$venv exists and is not a virtual environment; set NEARMISS_VENV elsewhere" >&2
+        exit 1
+    fi
+    rm -rf "$venv"
+    python3 -m venv "$venv"
+fi
+pip=("$venv/bin/python" -m pip --disable-pip-version-check)
+time "${pip[@]}" install --quiet -r python/requirements-test.txt
+time "${pip[@]}" install --quiet --force-reinstall --no-deps ./python
+NEARMISS_BIN=target/release/nearmiss "$venv/bin/pytest" -q python/tests
+"$venv/bin/python" python/bench.py --seconds 0.2 >/dev/null  # the benchmark script runs

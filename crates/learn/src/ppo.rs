@@ -711,7 +711,14 @@ pub fn train<E: DiscreteVecEnv>(
     let minibatch = (batch / config.num_minibatches.max(1)).max(1);
     let num_updates = (config.total_timesteps / batch as u64).max(1) as usize;
     let device = device.clone().autodiff();
-    let mut net = ActorCritic::new(d, config.hidden, na, config.activation, config.seed, &device);
+    let mut net = ActorCritic::new(
+        d,
+        config.hidden,
+        na,
+        config.activation,
+        config.seed,
+        &device,
+    );
     let mut normalizer = RunningNormalizer::new(d);
     let mut log: Vec<UpdateLog> = Vec::new();
     let mut first_update = 1;

@@ -1,0 +1,177 @@
+"""Python-side throughput of the nearmiss environments (and highway-env's, if installed).
+
+    python python/bench.py                      # all measurements, a table
+    python python/bench.py --json               # the same as JSON
+    python python/bench.py --scenario merge --seconds 5
+
+Each measurement runs for about ``--seconds`` of wall time after a short warm-up and counts
+environment steps (for a vector env: steps × number of copies). Actions are random, drawn once
+up front so that drawing them is not measured; episodes reset as they end (inside ``step`` for
+the vector envs, with ``reset()`` for the single ones).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import sys
+import time
+from typing import Callable
+
+# This file sits next to the package's source folder (python/nearmiss, without the compiled
+# extension): import the installed package, not that folder.
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
+
+import gymnasium  # noqa: E402
+import numpy as np  # noqa: E402
+
+import nearmiss  # noqa: E402
+
+
+def timed(run_for: Callable[[float], int], seconds: float) -> float:
+    """Steps per second of ``run_for(budget) -> steps``, after a warm-up of a tenth."""
+    run_for(seconds / 10)
+    t0 = time.perf_counter()
+    steps = run_for(seconds)
+    return steps / (time.perf_counter() - t0)
+
+
+def single(env: gymnasium.Env, actions: list) -> Callable[[float], int]:
+    """A loop of ``env.step`` over pre-drawn actions, resetting at episode ends."""
+    env.reset(seed=0)
+    step, reset, k = env.step, env.reset, len(actions)
+
+    def run_for(budget: float) -> int:
+        # Steps in chunks between clock reads; chunks grow to 1,000 steps for fast envs and
+        # stay small for slow ones (highway-env), so that the budget holds for both.
+        n, chunk, i = 0, 1, 0
+        start = time.perf_counter()
+        end = start + budget
+        while True:
+            t0 = time.perf_counter()
+            if t0 >= end:
+                return n
+            for _ in range(chunk):
+                _, _, term, trunc, _ = step(actions[i])
+                i = (i + 1) % k
+                if term or trunc:
+                    reset()
+            n += chunk
+            if chunk < 1000 and time.perf_counter() - t0 < 0.001:
+                chunk *= 2
+
+    return run_for
+
+
+def vector(envs: gymnasium.vector.VectorEnv, actions: list) -> Callable[[float], int]:
+    """A loop of ``envs.step`` (auto-reset) over pre-drawn batches of actions."""
+    envs.reset(seed=0)
+    step, k = envs.step, len(actions)
+
+    def run_for(budget: float) -> int:
+        n, end = 0, time.perf_counter() + budget
+        while time.perf_counter() < end:
+            for i in range(10):
+                step(actions[i % k])
+            n += 10 * envs.num_envs
+        return n
+
+    return run_for
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    ap.add_argument("--scenario", default="cross-traffic", choices=nearmiss.SCENARIOS)
+    ap.add_argument("--seconds", type=float, default=3.0, help="wall time per measurement")
+    ap.add_argument("--num-envs", type=int, default=1024, help="copies in the vector env")
+    ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    args = ap.parse_args()
+
+    rng = np.random.default_rng(0)
+    low = nearmiss.LowLevelEnv(args.scenario)
+    space = low.action_space
+    acts = [rng.uniform(space.low, space.high).astype(np.float32) for _ in range(997)]
+    n = args.num_envs
+    batches = [rng.uniform(space.low, space.high, (n, 2)).astype(np.float32) for _ in range(7)]
+    modes = [rng.integers(0, 2, n) for _ in range(7)]
+
+    results: list[tuple[str, float]] = []
+
+    def measure(name: str, run_for: Callable[[float], int]) -> None:
+        results.append((name, timed(run_for, args.seconds)))
+        if not args.json:
+            print(f"{name:<58} {results[-1][1]:>14,.0f}", flush=True)
+
+    if not args.json:
+        print(f"{'measurement (' + args.scenario + ')':<58} {'env steps/s':>14}")
+    measure("low-level env, nearmiss.LowLevelEnv", single(low, acts))
+    measure(
+        "low-level env, gymnasium.make (checker, order wrappers)",
+        single(gymnasium.make(nearmiss.env_id(args.scenario)), acts),
+    )
+    measure(
+        f"low-level vector env, {n} copies, make_vec",
+        vector(
+            gymnasium.make_vec(
+                nearmiss.env_id(args.scenario), num_envs=n, vectorization_mode="vector_entry_point"
+            ),
+            batches,
+        ),
+    )
+    measure(
+        f"low-level vector env, {n} copies, 1 thread",
+        vector(nearmiss.LowLevelVectorEnv(n, args.scenario, num_threads=1), batches),
+    )
+    baseline = nearmiss._nearmiss._rust_vec_steps_per_second
+    stacked = np.stack(batches)
+    for threads in (None, 1):
+        label = f"{os.cpu_count()} threads" if threads is None else "1 thread"
+        results.append(
+            (
+                f"  the same in Rust alone (no Python), {label}",
+                baseline(low.scenario, n, stacked, args.seconds, threads),
+            )
+        )
+        if not args.json:
+            print(f"{results[-1][0]:<58} {results[-1][1]:>14,.0f}", flush=True)
+    measure(
+        "high-level env (experts, t_s low-level steps per step)",
+        single(nearmiss.HighLevelEnv(args.scenario), [0, 1, 1, 0, 1]),
+    )
+    measure(
+        f"high-level vector env, {n} copies",
+        vector(nearmiss.HighLevelVectorEnv(n, args.scenario), modes),
+    )
+    try:
+        import highway_env  # noqa: F401
+
+        hw = gymnasium.make("highway-fast-v0")
+        hw_acts = [hw.action_space.sample() for _ in range(97)]
+        measure("highway-env highway-fast-v0 (for comparison)", single(hw, hw_acts))
+    except ImportError:
+        if not args.json:
+            print("(highway-env is not installed: pip install highway-env to compare)")
+
+    if args.json:
+        print(
+            json.dumps(
+                {
+                    "scenario": args.scenario,
+                    "seconds": args.seconds,
+                    "num_envs": n,
+                    "cpus": os.cpu_count(),
+                    "python": platform.python_version(),
+                    "steps_per_second": dict(results),
+                },
+                indent=2,
+            )
+        )
+
+
+if __name__ == "__main__":
+    main()

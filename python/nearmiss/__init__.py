@@ -1,0 +1,124 @@
+"""nearmiss: near-accident driving scenarios for reinforcement learning (H-ReIL, RSS 2020).
+
+Importing the package registers Gymnasium environments for every built-in scenario:
+
+==========================================  ===============================================
+id                                          environment
+==========================================  ===============================================
+``nearmiss/CrossTraffic-v0``                :class:`LowLevelEnv` (Box action [steer, accel])
+``nearmiss/CrossTraffic-HighLevel-v0``      :class:`HighLevelEnv` (Discrete: driving modes)
+… likewise ``HaltingCar``, ``WrongDirection``, ``UnprotectedTurn``, ``Merge``
+``nearmiss/Scenario-v0``                    any scenario file: ``scenario="path.toml"``
+``nearmiss/Scenario-HighLevel-v0``          the same, high level
+==========================================  ===============================================
+
+Each id's ``vector_entry_point`` is the native vector env (:class:`LowLevelVectorEnv`,
+:class:`HighLevelVectorEnv`), so ``gymnasium.make_vec(id, num_envs=N,
+vectorization_mode="vector_entry_point")`` steps all copies in Rust threads.
+Keyword arguments (``setting``, ``low_level``, ``decision_steps``, ``render_mode``,
+``render_ppm``, ``num_threads``) pass through ``gymnasium.make``/``make_vec``.
+
+``nearmiss.sim`` is a CARLO-compatible simulator API.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium
+
+from . import _nearmiss
+from ._common import load_scenario
+from ._nearmiss import InternalError, ResetNeeded, Scenario
+from .env import HighLevelEnv, LowLevelEnv
+from .vector import HighLevelVectorEnv, LowLevelVectorEnv
+
+__version__: str = _nearmiss.__version__
+
+#: The built-in scenario names (``"cross-traffic"``, …).
+SCENARIOS: tuple[str, ...] = tuple(_nearmiss.builtin_names())
+
+#: Keys of every info dict (high-level infos add ``"low_level_steps"``).
+INFO_KEYS: tuple[str, ...] = tuple(_nearmiss.INFO_KEYS)
+
+__all__ = [
+    "LowLevelEnv",
+    "HighLevelEnv",
+    "LowLevelVectorEnv",
+    "HighLevelVectorEnv",
+    "Scenario",
+    "ResetNeeded",
+    "InternalError",
+    "SCENARIOS",
+    "INFO_KEYS",
+    "env_id",
+    "load_scenario",
+]
+
+
+def env_id(scenario: str, high_level: bool = False) -> str:
+    """The Gymnasium id of a built-in scenario, e.g. ``env_id("cross-traffic", True)`` is
+    ``"nearmiss/CrossTraffic-HighLevel-v0"``."""
+    if scenario not in SCENARIOS:
+        raise ValueError(
+            f"unknown built-in scenario {scenario!r}; built-ins: {', '.join(SCENARIOS)}"
+        )
+    camel = "".join(part.capitalize() for part in scenario.split("-"))
+    return f"nearmiss/{camel}{'-HighLevel' if high_level else ''}-v0"
+
+
+def _require_scenario(kwargs: dict[str, Any], id_: str) -> None:
+    if "scenario" not in kwargs:
+        raise TypeError(
+            f"{id_} needs scenario=: a built-in name ({', '.join(SCENARIOS)}) or a path to a "
+            f"scenario file (copy one with `nearmiss scenarios show NAME`)"
+        )
+
+
+def _scenario_env(**kwargs: Any) -> LowLevelEnv:
+    _require_scenario(kwargs, "nearmiss/Scenario-v0")
+    return LowLevelEnv(**kwargs)
+
+
+def _scenario_vector_env(num_envs: int = 1, **kwargs: Any) -> LowLevelVectorEnv:
+    _require_scenario(kwargs, "nearmiss/Scenario-v0")
+    return LowLevelVectorEnv(num_envs, **kwargs)
+
+
+def _scenario_high_level_env(**kwargs: Any) -> HighLevelEnv:
+    _require_scenario(kwargs, "nearmiss/Scenario-HighLevel-v0")
+    return HighLevelEnv(**kwargs)
+
+
+def _scenario_high_level_vector_env(num_envs: int = 1, **kwargs: Any) -> HighLevelVectorEnv:
+    _require_scenario(kwargs, "nearmiss/Scenario-HighLevel-v0")
+    return HighLevelVectorEnv(num_envs, **kwargs)
+
+
+def _register() -> None:
+    for name in SCENARIOS:
+        gymnasium.register(
+            id=env_id(name),
+            entry_point="nearmiss.env:LowLevelEnv",
+            vector_entry_point="nearmiss.vector:LowLevelVectorEnv",
+            kwargs={"scenario": name},
+        )
+        gymnasium.register(
+            id=env_id(name, high_level=True),
+            entry_point="nearmiss.env:HighLevelEnv",
+            vector_entry_point="nearmiss.vector:HighLevelVectorEnv",
+            kwargs={"scenario": name},
+        )
+    gymnasium.register(
+        id="nearmiss/Scenario-v0",
+        entry_point=_scenario_env,
+        vector_entry_point=_scenario_vector_env,
+    )
+    gymnasium.register(
+        id="nearmiss/Scenario-HighLevel-v0",
+        entry_point=_scenario_high_level_env,
+        vector_entry_point=_scenario_high_level_vector_env,
+    )
+
+
+_register()

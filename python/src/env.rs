@@ -1,0 +1,147 @@
+//! `LowLevelCore`: one copy of the low-level environment P_l.
+
+use crate::convert::{self, ResetNeeded};
+use crate::scenario::PyScenario;
+use crate::{guard, InternalError};
+use nearmiss_scenarios::{Env, Setting};
+use numpy::{PyArray1, PyArray3};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+use std::sync::Arc;
+
+/// The low-level environment: `step` takes `[steering, acceleration]` and returns
+/// `(obs, reward, terminated, truncated, info)`. Wrapped by `nearmiss.LowLevelEnv`.
+#[pyclass(module = "nearmiss._nearmiss")]
+pub struct LowLevelCore {
+    env: Env,
+    /// Set when actions come normalised to [-1, 1].
+    scale: Option<convert::ActionScale>,
+    episode: u64,
+    /// Set by a caught panic: the state may be inconsistent until the next reset.
+    poisoned: bool,
+}
+
+#[pymethods]
+impl LowLevelCore {
+    #[new]
+    #[pyo3(signature = (scenario, setting, normalize_actions=false))]
+    fn new(scenario: &PyScenario, setting: &str, normalize_actions: bool) -> PyResult<Self> {
+        let choice = convert::parse_setting(setting)?;
+        Ok(Self {
+            env: Env::new(Arc::clone(&scenario.inner), choice),
+            scale: normalize_actions.then(|| convert::ActionScale::new(&scenario.inner)),
+            episode: 0,
+            poisoned: false,
+        })
+    }
+
+    /// Starts episode `episode` of `master_seed`; returns `(obs, info)`.
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        master_seed: u64,
+        episode: u64,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
+        self.poisoned = true;
+        let obs = guard("reset", || {
+            Ok(convert::obs_array(
+                py,
+                &self.env.reset_episode(master_seed, episode).values,
+            ))
+        })?;
+        self.poisoned = false;
+        self.episode = episode;
+        let info = convert::info_dict(py, self.env.info(), episode, None)?;
+        Ok((obs, info))
+    }
+
+    /// One low-level step; returns `(obs, reward, terminated, truncated, info)`.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyTuple>> {
+        let mut control = convert::parse_action(action)?;
+        if let Some(s) = &self.scale {
+            control = s.apply(control);
+        }
+        if self.poisoned {
+            return Err(ResetNeeded::new_err(
+                "the environment hit an internal error; call reset before stepping again",
+            ));
+        }
+        let env = &mut self.env;
+        let out = guard("step", || env.step(control).map_err(convert::env_error));
+        let out = match out {
+            Ok(o) => o,
+            Err(e) => {
+                // A panic leaves the world half-stepped; an ordinary error leaves it untouched.
+                if e.is_instance_of::<InternalError>(py) {
+                    self.poisoned = true;
+                }
+                return Err(e);
+            }
+        };
+        let obs = convert::obs_array(py, &self.env.observation().values);
+        let info = convert::info_dict(py, &out.info, self.episode, None)?;
+        (obs, out.reward, out.terminated, out.truncated, info).into_pyobject(py)
+    }
+
+    /// The latest observation (a copy).
+    fn observation<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f32>> {
+        convert::obs_array(py, &self.env.observation().values)
+    }
+
+    /// The current frame, `(height, width, 3)` uint8, at `ppm` pixels per metre.
+    fn render<'py>(&self, py: Python<'py>, ppm: f64) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        guard("render", || convert::render_rgb(py, self.env.world(), ppm))
+    }
+
+    /// The episode index being played (of the master seed given to `reset`).
+    #[getter]
+    fn episode(&self) -> u64 {
+        self.episode
+    }
+
+    /// Whether the episode has ended (or never started).
+    #[getter]
+    fn done(&self) -> bool {
+        self.env.is_done() || self.poisoned
+    }
+
+    /// This episode's setting, `difficult` or `easy`.
+    #[getter]
+    fn setting(&self) -> &'static str {
+        match self.env.setting() {
+            Setting::Difficult => "difficult",
+            Setting::Easy => "easy",
+        }
+    }
+
+    /// The ego's true state `(x, y, heading, speed)` (metres, radians, m/s).
+    #[getter]
+    fn ego_state(&self) -> (f64, f64, f64, f64) {
+        let e = self.env.info().ego;
+        (e.x, e.y, e.heading, e.speed)
+    }
+
+    /// The last action as applied (clipped to the bounds): `(steering, acceleration)`.
+    #[getter]
+    fn applied_action(&self) -> (f64, f64) {
+        let a = self.env.info().applied;
+        (a.steering, a.acceleration)
+    }
+
+    /// Simulated seconds since the episode began.
+    #[getter]
+    fn t(&self) -> f64 {
+        self.env.info().t
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<LowLevelCore>()?;
+    m.add("ResetNeeded", m.py().get_type::<ResetNeeded>())?;
+    m.add("InternalError", m.py().get_type::<InternalError>())?;
+    Ok(())
+}

@@ -1,0 +1,472 @@
+//! `HighLevelCore`, `HighLevelVecCore`: the mode-switching environment P_h^{t_s} of H-ReIL, one
+//! copy or N copies stepped in Rust threads.
+//!
+//! Each step runs one driving mode (the scenario's experts, or the branches of a trained
+//! low-level model) for `decision_steps` low-level steps, or fewer when the episode ends; the
+//! reward is the sum of the low-level rewards. Built on `nearmiss_hreil::high_level`.
+
+use crate::convert::{self, InfoColumns, ResetNeeded};
+use crate::scenario::PyScenario;
+use crate::vec_env::{in_pool, thread_pool};
+use crate::{guard, InternalError};
+use nearmiss_hreil::high_level::{
+    driving_env, mode_policies, DrivingHighLevelEnv, HighLevelError, HighLevelStep,
+};
+use nearmiss_hreil::LowLevelModel;
+use nearmiss_scenarios::{Policy, Scenario, SettingChoice, StepInfo};
+use numpy::{PyArray1, PyArray2, PyArray3};
+use pyo3::exceptions::PyValueError;
+use pyo3::intern;
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
+use rayon::prelude::*;
+use std::path::{Path, PathBuf};
+use std::sync::{Arc, Mutex, MutexGuard};
+
+fn hl_error(e: HighLevelError) -> PyErr {
+    match e {
+        HighLevelError::Env(e) => convert::env_error(e),
+        other => PyValueError::new_err(other.to_string()),
+    }
+}
+
+/// Makes the modes of one copy: the experts, or the learned branches of a model loaded once.
+struct ModeFactory {
+    scenario: Arc<Scenario>,
+    model: Option<LowLevelModel>,
+}
+
+impl ModeFactory {
+    fn new(scenario: &Arc<Scenario>, low_level: Option<&Path>) -> PyResult<Self> {
+        // `mode_policies` validates the model against the scenario (one branch per mode).
+        guard("loading the modes", || {
+            mode_policies(scenario, low_level).map_err(hl_error)?;
+            let model = match low_level {
+                None => None,
+                Some(dir) => Some(
+                    LowLevelModel::load(dir, scenario)
+                        .map_err(|e| PyValueError::new_err(e.to_string()))?,
+                ),
+            };
+            Ok(Self {
+                scenario: Arc::clone(scenario),
+                model,
+            })
+        })
+    }
+
+    fn make(&self) -> Vec<Box<dyn Policy>> {
+        match &self.model {
+            None => (0..self.scenario.mode_count())
+                .map(|i| Box::new(self.scenario.expert(i)) as Box<dyn Policy>)
+                .collect(),
+            Some(m) => (0..self.scenario.mode_count())
+                .map(|b| Box::new(m.branch_policy(b)) as Box<dyn Policy>)
+                .collect(),
+        }
+    }
+}
+
+fn decision_steps(scenario: &Scenario, given: Option<u32>) -> PyResult<u32> {
+    match given {
+        None => Ok(scenario.spec.decision_steps),
+        Some(0) => Err(PyValueError::new_err(
+            "decision_steps must be at least 1 (low-level steps per high-level step)",
+        )),
+        Some(k) => Ok(k),
+    }
+}
+
+fn lock<T>(m: &Mutex<T>) -> MutexGuard<'_, T> {
+    m.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+fn get<T>(m: &mut Mutex<T>) -> &mut T {
+    m.get_mut().unwrap_or_else(|e| e.into_inner())
+}
+
+/// The high-level environment; wrapped by `nearmiss.HighLevelEnv`.
+#[pyclass(module = "nearmiss._nearmiss")]
+pub struct HighLevelCore {
+    // A `Mutex` only to make the class `Sync` (policies are `Send` only); every method that
+    // steps takes `&mut self` and reaches it without locking.
+    env: Mutex<DrivingHighLevelEnv>,
+    modes: usize,
+    episode: u64,
+    poisoned: bool,
+}
+
+#[pymethods]
+impl HighLevelCore {
+    #[new]
+    #[pyo3(signature = (scenario, setting, low_level=None, decision_steps=None))]
+    fn new(
+        scenario: &PyScenario,
+        setting: &str,
+        low_level: Option<PathBuf>,
+        decision_steps: Option<u32>,
+    ) -> PyResult<Self> {
+        let choice: SettingChoice = convert::parse_setting(setting)?;
+        let s = &scenario.inner;
+        let ts = self::decision_steps(s, decision_steps)?;
+        let factory = ModeFactory::new(s, low_level.as_deref())?;
+        let modes = factory.make();
+        let n = modes.len();
+        Ok(Self {
+            env: Mutex::new(driving_env(s, choice, modes, ts)),
+            modes: n,
+            episode: 0,
+            poisoned: false,
+        })
+    }
+
+    /// Starts episode `episode` of `master_seed`; returns `(obs, info)`.
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        master_seed: u64,
+        episode: u64,
+    ) -> PyResult<(Bound<'py, PyArray1<f32>>, Bound<'py, PyDict>)> {
+        self.poisoned = true;
+        let env = get(&mut self.env);
+        let obs = guard("reset", || {
+            Ok(convert::obs_array(
+                py,
+                &env.reset_episode(master_seed, episode).values,
+            ))
+        })?;
+        self.poisoned = false;
+        self.episode = episode;
+        let info = convert::info_dict(py, env.low_level().info(), episode, Some(0))?;
+        Ok((obs, info))
+    }
+
+    /// Runs mode `mode` for up to `decision_steps` low-level steps; returns
+    /// `(obs, reward, terminated, truncated, info)`.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        mode: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyTuple>> {
+        let m = convert::parse_mode(mode, self.modes)?;
+        if self.poisoned {
+            return Err(ResetNeeded::new_err(
+                "the environment hit an internal error; call reset before stepping again",
+            ));
+        }
+        let env = get(&mut self.env);
+        let out = guard("step", || env.step(m).map_err(hl_error));
+        let out: HighLevelStep = match out {
+            Ok(o) => o,
+            Err(e) => {
+                if e.is_instance_of::<InternalError>(py) {
+                    self.poisoned = true;
+                }
+                return Err(e);
+            }
+        };
+        let low = env.low_level();
+        let obs = convert::obs_array(py, &low.observation().values);
+        let info = convert::info_dict(py, low.info(), self.episode, Some(out.low_level_steps))?;
+        (obs, out.reward, out.terminated, out.truncated, info).into_pyobject(py)
+    }
+
+    /// The current frame, `(height, width, 3)` uint8, at `ppm` pixels per metre.
+    fn render<'py>(&self, py: Python<'py>, ppm: f64) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        let env = lock(&self.env);
+        guard("render", || {
+            convert::render_rgb(py, env.low_level().world(), ppm)
+        })
+    }
+
+    /// Number of modes.
+    #[getter]
+    fn mode_count(&self) -> usize {
+        self.modes
+    }
+
+    /// Low-level steps per high-level step.
+    #[getter]
+    fn decision_steps(&self) -> u32 {
+        lock(&self.env).decision_steps()
+    }
+
+    /// The episode index being played.
+    #[getter]
+    fn episode(&self) -> u64 {
+        self.episode
+    }
+
+    /// This episode's setting, `difficult` or `easy`.
+    #[getter]
+    fn setting(&self) -> &'static str {
+        lock(&self.env).low_level().setting().as_str()
+    }
+
+    /// The ego's true state `(x, y, heading, speed)`.
+    #[getter]
+    fn ego_state(&self) -> (f64, f64, f64, f64) {
+        let e = lock(&self.env).low_level().info().ego;
+        (e.x, e.y, e.heading, e.speed)
+    }
+}
+
+struct HlSlot {
+    env: DrivingHighLevelEnv,
+    episode: u64,
+    outcome: Option<HighLevelStep>,
+    final_obs: Option<Vec<f32>>,
+    final_info: Option<StepInfo>,
+}
+
+/// N high-level environments stepped together; wrapped by `nearmiss.HighLevelVectorEnv`.
+///
+/// As the low-level vector env: copy `i` plays episodes `i, i + N, …` of the master seed and
+/// resets itself in the step that ends an episode, keeping the final observation and info.
+#[pyclass(module = "nearmiss._nearmiss")]
+pub struct HighLevelVecCore {
+    slots: Mutex<Vec<HlSlot>>,
+    pool: Option<rayon::ThreadPool>,
+    n: usize,
+    modes: usize,
+    obs_dim: usize,
+    master_seed: u64,
+    ready: bool,
+    actions: Vec<usize>,
+    obs: Vec<f32>,
+    infos: InfoColumns,
+    finals: InfoColumns,
+}
+
+impl HighLevelVecCore {
+    fn gather(&mut self) {
+        let d = self.obs_dim;
+        let slots = get(&mut self.slots);
+        for (i, s) in slots.iter().enumerate() {
+            self.obs[i * d..(i + 1) * d].copy_from_slice(&s.env.low_level().observation().values);
+        }
+    }
+}
+
+#[pymethods]
+impl HighLevelVecCore {
+    #[new]
+    #[pyo3(signature = (scenario, setting, num_envs, low_level=None, decision_steps=None, num_threads=None))]
+    fn new(
+        scenario: &PyScenario,
+        setting: &str,
+        num_envs: usize,
+        low_level: Option<PathBuf>,
+        decision_steps: Option<u32>,
+        num_threads: Option<usize>,
+    ) -> PyResult<Self> {
+        let choice = convert::parse_setting(setting)?;
+        if num_envs == 0 {
+            return Err(PyValueError::new_err("num_envs must be at least 1"));
+        }
+        let s = &scenario.inner;
+        let ts = self::decision_steps(s, decision_steps)?;
+        let factory = ModeFactory::new(s, low_level.as_deref())?;
+        let slots: Vec<HlSlot> = (0..num_envs)
+            .map(|i| HlSlot {
+                env: driving_env(s, choice, factory.make(), ts),
+                episode: i as u64,
+                outcome: None,
+                final_obs: None,
+                final_info: None,
+            })
+            .collect();
+        let obs_dim = s.layout.len();
+        Ok(Self {
+            slots: Mutex::new(slots),
+            pool: thread_pool(num_threads)?,
+            n: num_envs,
+            modes: s.mode_count(),
+            obs_dim,
+            master_seed: 0,
+            ready: false,
+            actions: Vec::with_capacity(num_envs),
+            obs: vec![0.0; num_envs * obs_dim],
+            infos: InfoColumns::new(num_envs, true),
+            finals: InfoColumns::new(num_envs, true),
+        })
+    }
+
+    /// Resets every copy (copy `i` starts episode `i` of `master_seed`); returns `(obs, infos)`.
+    fn reset<'py>(
+        &mut self,
+        py: Python<'py>,
+        master_seed: u64,
+    ) -> PyResult<(Bound<'py, PyArray2<f32>>, Bound<'py, PyDict>)> {
+        self.ready = false;
+        self.master_seed = master_seed;
+        let (slots, pool) = (get(&mut self.slots), self.pool.as_ref());
+        py.detach(|| {
+            guard("reset", || {
+                in_pool(pool, || {
+                    slots.par_iter_mut().enumerate().for_each(|(i, s)| {
+                        s.episode = i as u64;
+                        s.outcome = None;
+                        s.final_obs = None;
+                        s.final_info = None;
+                        s.env.reset_episode(master_seed, s.episode);
+                    })
+                });
+                Ok(())
+            })
+        })?;
+        self.ready = true;
+        self.gather();
+        self.infos.clear();
+        for (i, s) in get(&mut self.slots).iter().enumerate() {
+            self.infos.set(i, s.env.low_level().info(), s.episode, 0);
+        }
+        let obs = convert::obs_batch(py, &self.obs, self.n, self.obs_dim);
+        Ok((obs, self.infos.to_dict(py)?))
+    }
+
+    /// Steps copy `i` with mode `modes[i]`; returns `(obs, rewards, terminations, truncations,
+    /// infos)` in Gymnasium's vector layout with `SAME_STEP` auto-reset.
+    fn step<'py>(
+        &mut self,
+        py: Python<'py>,
+        modes: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyTuple>> {
+        convert::parse_modes(modes, self.n, self.modes, &mut self.actions)?;
+        if !self.ready {
+            return Err(ResetNeeded::new_err(
+                "call reset before step (or again after an internal error)",
+            ));
+        }
+        let (seed, n) = (self.master_seed, self.n as u64);
+        let (slots, pool, acts) = (get(&mut self.slots), self.pool.as_ref(), &self.actions);
+        let r = py.detach(|| {
+            guard("step", || {
+                in_pool(pool, || {
+                    slots
+                        .par_iter_mut()
+                        .zip(acts.par_iter())
+                        .map(|(s, &m)| {
+                            let out = s.env.step(m)?;
+                            s.final_obs = None;
+                            s.final_info = None;
+                            if out.terminated || out.truncated {
+                                let low = s.env.low_level();
+                                s.final_obs = Some(low.observation().values.clone());
+                                s.final_info = Some(*low.info());
+                                s.episode += n;
+                                s.env.reset_episode(seed, s.episode);
+                            }
+                            s.outcome = Some(out);
+                            Ok(())
+                        })
+                        .collect::<Result<(), HighLevelError>>()
+                })
+                .map_err(hl_error)
+            })
+        });
+        if let Err(e) = r {
+            if e.is_instance_of::<InternalError>(py) {
+                self.ready = false;
+            }
+            return Err(e);
+        }
+        self.gather();
+        let n = self.n;
+        let mut rewards = Vec::with_capacity(n);
+        let mut terms = Vec::with_capacity(n);
+        let mut truncs = Vec::with_capacity(n);
+        let mut done = vec![false; n];
+        self.infos.clear();
+        self.finals.clear();
+        let slots = get(&mut self.slots);
+        for (i, s) in slots.iter().enumerate() {
+            let o = s.outcome.expect("stepped");
+            rewards.push(o.reward);
+            terms.push(o.terminated);
+            truncs.push(o.truncated);
+            if let Some(fi) = &s.final_info {
+                done[i] = true;
+                self.finals
+                    .set(i, fi, s.episode - n as u64, o.low_level_steps);
+                self.infos.set(i, s.env.low_level().info(), s.episode, 0);
+            } else {
+                self.infos
+                    .set(i, s.env.low_level().info(), s.episode, o.low_level_steps);
+            }
+        }
+        let obs = convert::obs_batch(py, &self.obs, n, self.obs_dim);
+        let infos = self.infos.to_dict(py)?;
+        if self.finals.any() {
+            let fo = convert::final_obs_array(py, slots.iter().map(|s| s.final_obs.as_deref()))?;
+            infos.set_item(intern!(py, "final_obs"), fo)?;
+            infos.set_item(intern!(py, "_final_obs"), PyArray1::from_slice(py, &done))?;
+            infos.set_item(intern!(py, "final_info"), self.finals.to_dict(py)?)?;
+            infos.set_item(intern!(py, "_final_info"), PyArray1::from_slice(py, &done))?;
+        }
+        (
+            obs,
+            PyArray1::from_vec(py, rewards),
+            PyArray1::from_vec(py, terms),
+            PyArray1::from_vec(py, truncs),
+            infos,
+        )
+            .into_pyobject(py)
+    }
+
+    /// Copy `i`'s current frame, `(height, width, 3)` uint8.
+    fn render<'py>(
+        &self,
+        py: Python<'py>,
+        i: usize,
+        ppm: f64,
+    ) -> PyResult<Bound<'py, PyArray3<u8>>> {
+        if i >= self.n {
+            return Err(PyValueError::new_err(format!(
+                "environment index {i} out of range for {} environments",
+                self.n
+            )));
+        }
+        let slots = lock(&self.slots);
+        guard("render", || {
+            convert::render_rgb(py, slots[i].env.low_level().world(), ppm)
+        })
+    }
+
+    /// The episode index copy `i` is playing.
+    fn episode(&self, i: usize) -> PyResult<u64> {
+        if i >= self.n {
+            return Err(PyValueError::new_err(format!(
+                "environment index {i} out of range for {} environments",
+                self.n
+            )));
+        }
+        Ok(lock(&self.slots)[i].episode)
+    }
+
+    /// Number of copies.
+    #[getter]
+    fn num_envs(&self) -> usize {
+        self.n
+    }
+
+    /// Number of modes.
+    #[getter]
+    fn mode_count(&self) -> usize {
+        self.modes
+    }
+
+    /// Threads stepping the copies.
+    #[getter]
+    fn num_threads(&self) -> usize {
+        self.pool
+            .as_ref()
+            .map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
+    }
+}
+
+pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<HighLevelCore>()?;
+    m.add_class::<HighLevelVecCore>()?;
+    Ok(())
+}

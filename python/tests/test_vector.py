@@ -1,0 +1,229 @@
+"""The native vector environments: Gymnasium's vector API, same-step auto-reset, and the same
+trajectories as N single environments."""
+
+from __future__ import annotations
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.vector import AutoresetMode
+
+import nearmiss
+
+N = 5
+
+
+@pytest.mark.parametrize("high_level", [False, True])
+def test_make_vec_returns_the_native_vector_env(scenario_name: str, high_level: bool) -> None:
+    env_id = nearmiss.env_id(scenario_name, high_level)
+    envs = gymnasium.make_vec(env_id, num_envs=N, vectorization_mode="vector_entry_point")
+    cls = nearmiss.HighLevelVectorEnv if high_level else nearmiss.LowLevelVectorEnv
+    assert isinstance(envs.unwrapped, cls)
+    assert envs.num_envs == N
+    assert envs.metadata["autoreset_mode"] == AutoresetMode.SAME_STEP
+    single = gymnasium.make(env_id)
+    assert envs.single_observation_space == single.observation_space
+    assert envs.single_action_space == single.action_space
+    obs, infos = envs.reset(seed=0)
+    assert obs.shape == (N,) + single.observation_space.shape
+    assert obs in envs.observation_space
+    envs.action_space.seed(0)
+    obs, rewards, terms, truncs, infos = envs.step(envs.action_space.sample())
+    assert obs.dtype == np.float32 and rewards.dtype == np.float64
+    assert terms.dtype == np.bool_ and truncs.dtype == np.bool_
+    assert set(nearmiss.INFO_KEYS) <= set(infos)
+    assert all(infos[f"_{k}"].all() for k in nearmiss.INFO_KEYS)
+    envs.close()
+    # The default vectorization mode for these ids is the native one too.
+    assert isinstance(gymnasium.make_vec(env_id, num_envs=2).unwrapped, cls)
+
+
+def test_make_vec_with_a_scenario_file_and_kwargs(tmp_path) -> None:
+    path = tmp_path / "m.toml"
+    path.write_text(nearmiss.Scenario("merge").source)
+    envs = gymnasium.make_vec(
+        "nearmiss/Scenario-HighLevel-v0",
+        num_envs=3,
+        vectorization_mode="vector_entry_point",
+        scenario=str(path),
+        setting="difficult",
+        num_threads=1,
+        decision_steps=2,
+    )
+    assert envs.unwrapped.decision_steps == 2 and envs.unwrapped.num_threads == 1
+    _, infos = envs.reset(seed=1)
+    assert list(infos["setting"]) == ["difficult"] * 3
+
+
+def single_env(high_level: bool, scenario: str) -> gymnasium.Env:
+    return nearmiss.HighLevelEnv(scenario) if high_level else nearmiss.LowLevelEnv(scenario)
+
+
+def vector_env(high_level: bool, scenario: str, n: int, **kw) -> gymnasium.vector.VectorEnv:
+    cls = nearmiss.HighLevelVectorEnv if high_level else nearmiss.LowLevelVectorEnv
+    return cls(n, scenario, **kw)
+
+
+@pytest.mark.parametrize("high_level", [False, True])
+def test_vector_env_matches_n_single_envs(scenario_name: str, high_level: bool) -> None:
+    """Copy i of a vector env reset with seed s plays episodes i, i + N, … of s: exactly what
+    N single envs reset with (seed=s, episode=i) and then episode += N produce."""
+    seed, steps = 17, 250 if high_level else 600
+    vec = vector_env(high_level, scenario_name, N)
+    singles = [single_env(high_level, scenario_name) for _ in range(N)]
+    episodes = list(range(N))
+    vobs, vinfo = vec.reset(seed=seed)
+    for i, env in enumerate(singles):
+        obs, info = env.reset(seed=seed, options={"episode": i})
+        np.testing.assert_array_equal(vobs[i], obs)
+        for k in nearmiss.INFO_KEYS:
+            assert vinfo[k][i] == info[k], k
+    rng = np.random.default_rng(0)
+    finished = 0
+    for _ in range(steps):
+        if high_level:
+            actions = rng.integers(0, vec.single_action_space.n, size=N)
+        else:
+            actions = rng.uniform(vec.single_action_space.low, vec.single_action_space.high, (N, 2))
+        vobs, vrew, vterm, vtrunc, vinfo = vec.step(actions)
+        for i, env in enumerate(singles):
+            obs, rew, term, trunc, info = env.step(actions[i])
+            assert (vrew[i], vterm[i], vtrunc[i]) == (rew, term, trunc)
+            if term or trunc:
+                finished += 1
+                assert vinfo["_final_obs"][i] and vinfo["_final_info"][i]
+                np.testing.assert_array_equal(vinfo["final_obs"][i], obs)
+                final = vinfo["final_info"]
+                for k in info:
+                    assert final[f"_{k}"][i] and final[k][i] == info[k], k
+                episodes[i] += N
+                obs, info = env.reset(options={"episode": episodes[i]})
+                assert vec.episode(i) == episodes[i]
+            else:
+                assert "final_obs" not in vinfo or not vinfo["_final_obs"][i]
+                assert "final_info" not in vinfo or not vinfo["final_info"]["_collision"][i]
+            np.testing.assert_array_equal(vobs[i], obs)
+            for k in info:
+                assert vinfo[k][i] == info[k], k
+    assert finished >= N, "episodes ended and auto-reset during the test"
+
+
+@pytest.mark.parametrize("high_level", [False, True])
+def test_results_do_not_depend_on_the_thread_count(high_level: bool) -> None:
+    def run(threads: int) -> list[np.ndarray]:
+        vec = vector_env(high_level, "unprotected-turn", 64, num_threads=threads)
+        out = [vec.reset(seed=3)[0]]
+        vec.action_space.seed(5)
+        for _ in range(100):
+            o, r, te, tr, _ = vec.step(vec.action_space.sample())
+            out += [o, r, te, tr]
+        return out
+
+    for a, b in zip(run(1), run(2)):
+        np.testing.assert_array_equal(a, b)
+
+
+def test_same_step_layout_matches_gymnasiums_sync_vector_env() -> None:
+    """The infos of an auto-reset step have the keys, masks and kinds that Gymnasium's own
+    SyncVectorEnv in SAME_STEP mode produces from the single env."""
+    n = 4
+    sync = gymnasium.vector.SyncVectorEnv(
+        [lambda: nearmiss.LowLevelEnv("halting-car", setting="easy") for _ in range(n)],
+        autoreset_mode=AutoresetMode.SAME_STEP,
+    )
+    native = nearmiss.LowLevelVectorEnv(n, "halting-car", setting="easy")
+
+    def until_done(envs):
+        envs.reset(seed=0)
+        while True:
+            out = envs.step(np.tile(np.array([0.0, 2.0], np.float32), (n, 1)))
+            if out[2].any() or out[3].any():
+                return out
+
+    s_obs, s_rew, _, _, s_info = until_done(sync)
+    v_obs, v_rew, _, _, v_info = until_done(native)
+
+    def layout(d: dict) -> dict:
+        return {
+            k: (
+                layout(v)
+                if isinstance(v, dict)
+                else (type(v).__name__, getattr(v, "dtype", None).kind, v.shape)
+            )
+            for k, v in d.items()
+        }
+
+    assert layout(v_info) == layout(s_info)
+    assert v_obs.shape == s_obs.shape and v_obs.dtype == s_obs.dtype
+    assert v_rew.dtype == s_rew.dtype
+
+
+def test_record_episode_statistics_wrapper_works() -> None:
+    envs = gymnasium.wrappers.vector.RecordEpisodeStatistics(
+        nearmiss.HighLevelVectorEnv(8, "halting-car")
+    )
+    envs.reset(seed=0)
+    returns = []
+    for _ in range(100):
+        _, _, _, _, infos = envs.step(np.ones(8, np.int64))
+        if "episode" in infos and isinstance(infos["episode"], dict):
+            returns += list(infos["episode"]["r"][infos["_episode"]])
+    assert returns and all(np.isfinite(returns))
+
+
+def test_vector_errors() -> None:
+    vec = nearmiss.LowLevelVectorEnv(3, "merge")
+    with pytest.raises(nearmiss.ResetNeeded):
+        vec.step(np.zeros((3, 2), np.float32))
+    vec.reset(seed=0)
+    for bad, msg in (
+        (np.zeros((2, 2), np.float32), "shape \\(3, 2\\)"),
+        (np.zeros((3,), np.float32), "shape \\(3, 2\\)"),
+        (np.zeros((3, 2), np.int64), "float"),
+        (np.array([[0.0, 0.0], [np.nan, 0.0], [0.0, 0.0]]), "environment 1.*NaN"),
+        ("abc", "shape \\(3, 2\\)"),
+    ):
+        with pytest.raises(ValueError, match=msg):
+            vec.step(bad)
+    vec.step(np.zeros((3, 2), np.float32))  # still usable
+    vec.step([[0.0, 0.0]] * 3)  # lists are accepted
+    hl = nearmiss.HighLevelVectorEnv(3, "merge")
+    hl.reset(seed=0)
+    for bad, msg in (
+        (np.array([0, 1, 2]), "environment 2 got mode 2"),
+        (np.array([0, -1, 0]), "mode -1"),
+        (np.zeros(3, np.float32), "integer array"),
+        (np.zeros(4, np.int64), "shape \\(3,\\)"),
+    ):
+        with pytest.raises(ValueError, match=msg):
+            hl.step(bad)
+    hl.step(np.array([0, 1, 1], np.int32))
+    with pytest.raises(ValueError, match="one integer seed"):
+        vec.reset(seed=[1, 2, 3])
+    with pytest.raises(ValueError, match="num_envs"):
+        nearmiss.LowLevelVectorEnv(0, "merge")
+    with pytest.raises(ValueError, match="SAME_STEP"):
+        nearmiss.LowLevelVectorEnv(2, "merge", autoreset_mode=AutoresetMode.NEXT_STEP)
+    with pytest.raises(ValueError, match="num_threads"):
+        nearmiss.LowLevelVectorEnv(2, "merge", num_threads=0)
+
+
+def test_seedless_reset_draws_a_new_master_seed() -> None:
+    vec = nearmiss.LowLevelVectorEnv(4, "cross-traffic")
+    a, _ = vec.reset(seed=2)
+    m = vec.master_seed
+    b, _ = vec.reset()
+    assert vec.master_seed != m
+    again = nearmiss.LowLevelVectorEnv(4, "cross-traffic")
+    again.reset(seed=2)
+    c, _ = again.reset()
+    np.testing.assert_array_equal(b, c)
+    assert not np.array_equal(a, b)
+
+
+def test_vector_render() -> None:
+    vec = nearmiss.LowLevelVectorEnv(2, "merge", render_mode="rgb_array", render_ppm=2)
+    vec.reset(seed=0)
+    frames = vec.render()
+    assert len(frames) == 2 and frames[0].shape == (400, 80, 3) and frames[0].dtype == np.uint8
+    assert nearmiss.LowLevelVectorEnv(2, "merge").render() is None
