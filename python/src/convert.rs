@@ -501,3 +501,40 @@ pub fn render_rgb<'py>(
     }
     Ok(a)
 }
+
+/// The flags of one vector step, one entry per copy.
+pub struct VectorFlags {
+    /// Rewards.
+    pub rewards: Vec<f64>,
+    /// `terminated` per copy.
+    pub terms: Vec<bool>,
+    /// `truncated` per copy.
+    pub truncs: Vec<bool>,
+}
+
+/// A vector step's `(obs, rewards, terminations, truncations, infos)` in Gymnasium's same-step
+/// autoreset layout: copies that finished (`done`) get `final_obs` and `final_info` entries,
+/// with their `_final_obs` / `_final_info` masks, as `SyncVectorEnv` gives them.
+pub fn vector_step_result<'py, 'a>(
+    py: Python<'py>,
+    obs: Bound<'py, PyArray2<f32>>,
+    flags: VectorFlags,
+    infos: Bound<'py, PyDict>,
+    finals: Option<(Bound<'a, PyAny>, Bound<'py, PyDict>)>,
+    done: &[bool],
+) -> PyResult<Bound<'py, PyTuple>> {
+    if let Some((final_obs, final_info)) = finals {
+        infos.set_item(intern!(py, "final_obs"), final_obs)?;
+        infos.set_item(intern!(py, "_final_obs"), PyArray1::from_slice(py, done))?;
+        infos.set_item(intern!(py, "final_info"), final_info)?;
+        infos.set_item(intern!(py, "_final_info"), PyArray1::from_slice(py, done))?;
+    }
+    (
+        obs,
+        PyArray1::from_vec(py, flags.rewards),
+        PyArray1::from_vec(py, flags.terms),
+        PyArray1::from_vec(py, flags.truncs),
+        infos,
+    )
+        .into_pyobject(py)
+}

@@ -16,7 +16,7 @@ use nearmiss_hreil::LowLevelModel;
 use nearmiss_scenarios::{Policy, Scenario, SettingChoice, StepInfo};
 use numpy::{PyArray1, PyArray2, PyArray3};
 use pyo3::exceptions::PyValueError;
-use pyo3::intern;
+
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use rayon::prelude::*;
@@ -397,21 +397,18 @@ impl HighLevelVecCore {
         }
         let obs = convert::obs_batch(py, &self.obs, n, self.obs_dim);
         let infos = self.infos.to_dict(py)?;
-        if self.finals.any() {
+        let finals = if self.finals.any() {
             let fo = convert::final_obs_array(py, slots.iter().map(|s| s.final_obs.as_deref()))?;
-            infos.set_item(intern!(py, "final_obs"), fo)?;
-            infos.set_item(intern!(py, "_final_obs"), PyArray1::from_slice(py, &done))?;
-            infos.set_item(intern!(py, "final_info"), self.finals.to_dict(py)?)?;
-            infos.set_item(intern!(py, "_final_info"), PyArray1::from_slice(py, &done))?;
-        }
-        (
-            obs,
-            PyArray1::from_vec(py, rewards),
-            PyArray1::from_vec(py, terms),
-            PyArray1::from_vec(py, truncs),
-            infos,
-        )
-            .into_pyobject(py)
+            Some((fo, self.finals.to_dict(py)?))
+        } else {
+            None
+        };
+        let flags = convert::VectorFlags {
+            rewards,
+            terms,
+            truncs,
+        };
+        convert::vector_step_result(py, obs, flags, infos, finals, &done)
     }
 
     /// Copy `i`'s current frame, `(height, width, 3)` uint8.

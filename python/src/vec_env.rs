@@ -6,9 +6,9 @@ use crate::scenario::PyScenario;
 use crate::{guard, InternalError};
 use nearmiss_scenarios::VecEnv;
 use nearmiss_sim::Control;
-use numpy::{PyArray1, PyArray2, PyArray3};
+use numpy::{PyArray2, PyArray3};
 use pyo3::exceptions::PyValueError;
-use pyo3::intern;
+
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use std::sync::Arc;
@@ -160,25 +160,22 @@ impl VecCore {
             }
         }
         let infos = self.infos.to_dict(py)?;
-        if self.finals.any() {
-            let inner = &self.inner;
+        let inner = &self.inner;
+        let done: Vec<bool> = (0..n)
+            .map(|i| inner.final_observation(i).is_some())
+            .collect();
+        let finals = if self.finals.any() {
             let fo = convert::final_obs_array(py, (0..n).map(|i| inner.final_observation(i)))?;
-            let done: Vec<bool> = (0..n)
-                .map(|i| inner.final_observation(i).is_some())
-                .collect();
-            infos.set_item(intern!(py, "final_obs"), fo)?;
-            infos.set_item(intern!(py, "_final_obs"), PyArray1::from_slice(py, &done))?;
-            infos.set_item(intern!(py, "final_info"), self.finals.to_dict(py)?)?;
-            infos.set_item(intern!(py, "_final_info"), PyArray1::from_slice(py, &done))?;
-        }
-        (
-            obs,
-            PyArray1::from_vec(py, rewards),
-            PyArray1::from_vec(py, terms),
-            PyArray1::from_vec(py, truncs),
-            infos,
-        )
-            .into_pyobject(py)
+            Some((fo, self.finals.to_dict(py)?))
+        } else {
+            None
+        };
+        let flags = convert::VectorFlags {
+            rewards,
+            terms,
+            truncs,
+        };
+        convert::vector_step_result(py, obs, flags, infos, finals, &done)
     }
 
     /// Copy `i`'s current frame, `(height, width, 3)` uint8.

@@ -1,17 +1,7 @@
 //! The scenario commands end to end: JSON contracts, user errors (exit 2), outputs on disk.
 
-use std::process::{Command, Output};
-
-fn nearmiss(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_nearmiss"))
-        .args(args)
-        .output()
-        .expect("nearmiss runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod common;
+use common::{nearmiss, stderr};
 
 #[test]
 fn run_json_has_the_metrics() {

@@ -1,18 +1,10 @@
 //! `nearmiss reproduce`, `train-hl` and `eval` end to end on a tiny study.
 
 use std::path::Path;
-use std::process::{Command, Output};
+use std::process::Output;
 
-fn nearmiss(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_nearmiss"))
-        .args(args)
-        .output()
-        .expect("nearmiss runs")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod common;
+use common::{nearmiss, stderr};
 
 fn tiny(out: &Path, seed: &str, extra: &[&str]) -> Output {
     let mut args = vec![
