@@ -8,7 +8,7 @@
 //! observation noise for every method (common random numbers: the environment's generator
 //! depends on neither the policy nor its draws).
 
-use crate::high_level::{driving_env, HighLevelError};
+use crate::high_level::{driving_env, HighLevelError, ModeSet};
 use crate::low_level::{LowLevelModel, ModelError};
 use crate::switcher::{SwitcherError, SwitcherModel};
 use nearmiss_learn::ppo::PpoPolicy;
@@ -241,23 +241,15 @@ pub fn methods(
         .collect()
 }
 
-fn mode_set(scenario: &Scenario, models: &Models, method: &Method) -> Vec<Box<dyn Policy>> {
-    let branches = |m: &LowLevelModel| -> Vec<Box<dyn Policy>> {
-        (0..m.card.branches.len())
-            .map(|b| Box::new(m.branch_policy(b)) as Box<dyn Policy>)
-            .collect()
+fn mode_set(scenario: &Arc<Scenario>, models: &Models, method: &Method) -> Vec<Box<dyn Policy>> {
+    let set = match (method, &models.coil) {
+        (Method::Il, _) => {
+            ModeSet::Learned(Box::new(models.il.clone().expect("checked in methods()")))
+        }
+        (_, Some(m)) => ModeSet::Learned(Box::new(m.clone())),
+        (_, None) => ModeSet::Experts(Arc::clone(scenario)),
     };
-    match method {
-        Method::Il => branches(models.il.as_ref().expect("checked in methods()")),
-        _ => match &models.coil {
-            Some(m) => branches(m),
-            None => scenario
-                .experts()
-                .into_iter()
-                .map(|e| Box::new(e) as Box<dyn Policy>)
-                .collect(),
-        },
-    }
+    set.make()
 }
 
 /// Evaluates every method on episodes `0..episodes` of `config.seed`.

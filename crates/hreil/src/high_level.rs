@@ -236,35 +236,64 @@ impl<E: LowLevelEnv, M: Mode<E>> HighLevelEnv<E, M> {
     }
 }
 
+/// Where a driving high-level environment's modes come from: the scenario's experts, or the
+/// branches of a low-level model (loaded and checked once; copies share its weights).
+#[derive(Clone, Debug)]
+pub enum ModeSet {
+    /// The rule-based experts.
+    Experts(Arc<Scenario>),
+    /// The branches of a branched CoIL model.
+    Learned(Box<LowLevelModel>),
+}
+
+impl ModeSet {
+    /// The experts (`low_level` = `None`) or the model in `low_level`, which must have one
+    /// branch per mode of `scenario`.
+    pub fn load(
+        scenario: &Arc<Scenario>,
+        low_level: Option<&Path>,
+    ) -> Result<Self, HighLevelError> {
+        let Some(dir) = low_level else {
+            return Ok(ModeSet::Experts(Arc::clone(scenario)));
+        };
+        let model = LowLevelModel::load(dir, scenario)?;
+        if model.card.branches.len() != scenario.mode_count() {
+            return Err(ModelError::Mismatch {
+                path: dir.display().to_string(),
+                message: format!(
+                    "the model has branches {:?}; the high level needs one per mode of the \
+                     scenario ({}) — train it without --plain",
+                    model.card.branches,
+                    scenario.mode_count()
+                ),
+            }
+            .into());
+        }
+        Ok(ModeSet::Learned(Box::new(model)))
+    }
+
+    /// A fresh copy of every mode's policy, in mode order.
+    pub fn make(&self) -> Vec<Box<dyn Policy>> {
+        match self {
+            ModeSet::Experts(s) => s
+                .experts()
+                .into_iter()
+                .map(|e| Box::new(e) as Box<dyn Policy>)
+                .collect(),
+            ModeSet::Learned(m) => (0..m.card.branches.len())
+                .map(|b| Box::new(m.branch_policy(b)) as Box<dyn Policy>)
+                .collect(),
+        }
+    }
+}
+
 /// The driving modes: the scenario's experts, or the branches of the low-level model trained
 /// into `low_level` (checked against the scenario).
 pub fn mode_policies(
     scenario: &Arc<Scenario>,
     low_level: Option<&Path>,
 ) -> Result<Vec<Box<dyn Policy>>, HighLevelError> {
-    match low_level {
-        None => Ok((0..scenario.mode_count())
-            .map(|i| Box::new(scenario.expert(i)) as Box<dyn Policy>)
-            .collect()),
-        Some(dir) => {
-            let model = LowLevelModel::load(dir, scenario)?;
-            if model.card.branches.len() != scenario.mode_count() {
-                return Err(ModelError::Mismatch {
-                    path: dir.display().to_string(),
-                    message: format!(
-                        "the model has branches {:?}; the high level needs one per mode of the \
-                         scenario ({}) — train it without --plain",
-                        model.card.branches,
-                        scenario.mode_count()
-                    ),
-                }
-                .into());
-            }
-            Ok((0..model.card.branches.len())
-                .map(|b| Box::new(model.branch_policy(b)) as Box<dyn Policy>)
-                .collect())
-        }
-    }
+    Ok(ModeSet::load(scenario, low_level)?.make())
 }
 
 /// The high-level environment of a driving scenario.

@@ -6,7 +6,7 @@
 //! versions — and the policy's weights, which are small), `training.csv` (one row per PPO
 //! update) and `checkpoints/` (for `--resume`).
 
-use crate::high_level::{driving_vec_env, mode_policies, HighLevelError};
+use crate::high_level::{driving_vec_env, HighLevelError, ModeSet};
 use crate::low_level::ModelError;
 use nearmiss_learn::checkpoint::write_atomically;
 use nearmiss_learn::ppo::{self, PpoCheckpointing, PpoConfig, PpoPolicy, UpdateLog};
@@ -121,22 +121,9 @@ pub fn train_switcher(
         .decision_steps
         .unwrap_or(scenario.spec.decision_steps)
         .max(1);
-    // Check the low-level model once (and fail early); every copy then loads its own.
-    let modes = mode_policies(scenario, low_level)?;
-    drop(modes);
+    let modes = ModeSet::load(scenario, low_level)?;
     let low = low_level.map(Path::to_path_buf);
-    let loaded: Option<crate::low_level::LowLevelModel> = match &low {
-        Some(d) => Some(crate::low_level::LowLevelModel::load(d, scenario)?),
-        None => None,
-    };
-    let make = || -> Vec<Box<dyn nearmiss_scenarios::Policy>> {
-        match &loaded {
-            Some(m) => (0..m.card.branches.len())
-                .map(|b| Box::new(m.branch_policy(b)) as Box<dyn nearmiss_scenarios::Policy>)
-                .collect(),
-            None => mode_policies(scenario, None).unwrap_or_default(),
-        }
-    };
+    let make = || modes.make();
     let mut env = driving_vec_env(
         scenario,
         SettingChoice::Mixed,
