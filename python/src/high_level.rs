@@ -10,10 +10,9 @@ use crate::scenario::PyScenario;
 use crate::vec_env::{in_pool, thread_pool};
 use crate::{guard, InternalError};
 use nearmiss_hreil::high_level::{
-    driving_env, mode_policies, DrivingHighLevelEnv, HighLevelError, HighLevelStep,
+    driving_env, DrivingHighLevelEnv, HighLevelError, HighLevelStep, ModeSet,
 };
-use nearmiss_hreil::LowLevelModel;
-use nearmiss_scenarios::{Policy, Scenario, SettingChoice, StepInfo};
+use nearmiss_scenarios::{Scenario, SettingChoice, StepInfo};
 use numpy::{PyArray1, PyArray2, PyArray3};
 use pyo3::exceptions::PyValueError;
 
@@ -30,41 +29,12 @@ fn hl_error(e: HighLevelError) -> PyErr {
     }
 }
 
-/// Makes the modes of one copy: the experts, or the learned branches of a model loaded once.
-struct ModeFactory {
-    scenario: Arc<Scenario>,
-    model: Option<LowLevelModel>,
-}
-
-impl ModeFactory {
-    fn new(scenario: &Arc<Scenario>, low_level: Option<&Path>) -> PyResult<Self> {
-        // `mode_policies` validates the model against the scenario (one branch per mode).
-        guard("loading the modes", || {
-            mode_policies(scenario, low_level).map_err(hl_error)?;
-            let model = match low_level {
-                None => None,
-                Some(dir) => Some(
-                    LowLevelModel::load(dir, scenario)
-                        .map_err(|e| PyValueError::new_err(e.to_string()))?,
-                ),
-            };
-            Ok(Self {
-                scenario: Arc::clone(scenario),
-                model,
-            })
-        })
-    }
-
-    fn make(&self) -> Vec<Box<dyn Policy>> {
-        match &self.model {
-            None => (0..self.scenario.mode_count())
-                .map(|i| Box::new(self.scenario.expert(i)) as Box<dyn Policy>)
-                .collect(),
-            Some(m) => (0..self.scenario.mode_count())
-                .map(|b| Box::new(m.branch_policy(b)) as Box<dyn Policy>)
-                .collect(),
-        }
-    }
+/// The modes of every copy: the experts, or the learned branches of a model loaded (and checked
+/// against the scenario) once.
+fn load_modes(scenario: &Arc<Scenario>, low_level: Option<&Path>) -> PyResult<ModeSet> {
+    guard("loading the modes", || {
+        ModeSet::load(scenario, low_level).map_err(hl_error)
+    })
 }
 
 fn decision_steps(scenario: &Scenario, given: Option<u32>) -> PyResult<u32> {
@@ -109,7 +79,7 @@ impl HighLevelCore {
         let choice: SettingChoice = convert::parse_setting(setting)?;
         let s = &scenario.inner;
         let ts = self::decision_steps(s, decision_steps)?;
-        let factory = ModeFactory::new(s, low_level.as_deref())?;
+        let factory = load_modes(s, low_level.as_deref())?;
         let modes = factory.make();
         let n = modes.len();
         Ok(Self {
@@ -266,7 +236,7 @@ impl HighLevelVecCore {
         }
         let s = &scenario.inner;
         let ts = self::decision_steps(s, decision_steps)?;
-        let factory = ModeFactory::new(s, low_level.as_deref())?;
+        let factory = load_modes(s, low_level.as_deref())?;
         let slots: Vec<HlSlot> = (0..num_envs)
             .map(|i| HlSlot {
                 env: driving_env(s, choice, factory.make(), ts),
