@@ -5,8 +5,9 @@
 //! fast as the simulator. It is tested to agree with burn's forward.
 //!
 //! [`InferenceMlp::forward_batch`] runs a whole batch (a vectorised env's observations) as
-//! matrix-matrix products: samples in tiles of 4, outputs in chunks of 16 held in registers,
-//! compiled for AVX2 + FMA when the CPU has them (checked at run time) and portable otherwise.
+//! matrix-matrix products in register tiles (6 samples × 32 outputs with AVX-512, 6 × 16 with
+//! AVX2 + FMA, 4 × 16 portable; chosen at run time), narrow layers as dot products over
+//! transposed weights.
 
 use crate::network::{BranchedMlp, NetworkShape};
 
@@ -21,6 +22,8 @@ pub struct Dense {
     pub weight: Vec<f32>,
     /// `outputs` biases.
     pub bias: Vec<f32>,
+    /// The weights transposed, `outputs × inputs` (contiguous per output, for dot products).
+    pub weight_t: Vec<f32>,
 }
 
 impl Dense {
@@ -56,11 +59,15 @@ impl Dense {
             Some(b) => b.val().into_data().try_to_vec::<f32>().expect("f32 biases"),
             None => vec![0.0; outputs],
         };
+        let weight_t = (0..outputs * inputs)
+            .map(|i| weight[(i % inputs) * outputs + i / inputs])
+            .collect();
         Self {
             inputs,
             outputs,
             weight,
             bias,
+            weight_t,
         }
     }
 }
@@ -114,62 +121,242 @@ impl InferenceMlp {
     }
 }
 
-/// Rows per register tile of the batched kernel.
-const TILE_ROWS: usize = 4;
-/// Output columns per register tile.
-const TILE_COLS: usize = 16;
+/// A register tile of the batched kernel: `ROWS` rows × `COLS` output columns of
+/// `act(a · W + b)`, accumulated over the whole input width.
+trait Tile {
+    const ROWS: usize;
+    const COLS: usize;
+    /// Rows `r0..r0 + ROWS`, columns `j0..j0 + COLS` of `out`.
+    fn run(dense: &Dense, a: &[f32], r0: usize, j0: usize, out: &mut [f32], relu: bool);
+}
 
-/// `out[r] = act(a[r] · W + b)` for `rows` rows of `a` (row stride `dense.inputs`), written with
-/// row stride `dense.outputs`. `FMA` selects fused multiply-adds (only where the CPU has them).
-#[inline(always)]
-fn dense_rows<const FMA: bool>(dense: &Dense, a: &[f32], rows: usize, out: &mut [f32], relu: bool) {
-    let (k, n) = (dense.inputs, dense.outputs);
-    let madd = |x: f32, w: f32, acc: f32| if FMA { x.mul_add(w, acc) } else { acc + x * w };
-    let full = n - n % TILE_COLS;
-    let mut r0 = 0;
-    while r0 < rows {
-        let tr = TILE_ROWS.min(rows - r0);
-        if tr == TILE_ROWS {
-            let mut j0 = 0;
-            while j0 < full {
-                let mut acc = [[0f32; TILE_COLS]; TILE_ROWS];
-                for row in acc.iter_mut() {
-                    row.copy_from_slice(&dense.bias[j0..j0 + TILE_COLS]);
+/// The portable tile, 4 × 16, as arrays the compiler vectorises.
+struct PortableTile<const FMA: bool>;
+
+impl<const FMA: bool> Tile for PortableTile<FMA> {
+    const ROWS: usize = 4;
+    const COLS: usize = 16;
+
+    #[inline(always)]
+    fn run(dense: &Dense, a: &[f32], r0: usize, j0: usize, out: &mut [f32], relu: bool) {
+        const R: usize = 4;
+        const C: usize = 16;
+        let (k, n) = (dense.inputs, dense.outputs);
+        let mut acc = [[0f32; C]; R];
+        for row in acc.iter_mut() {
+            row.copy_from_slice(&dense.bias[j0..j0 + C]);
+        }
+        for kk in 0..k {
+            let w: &[f32; C] = dense.weight[kk * n + j0..kk * n + j0 + C]
+                .try_into()
+                .expect("a tile");
+            for (r, row) in acc.iter_mut().enumerate() {
+                let x = a[(r0 + r) * k + kk];
+                for t in 0..C {
+                    row[t] = if FMA {
+                        x.mul_add(w[t], row[t])
+                    } else {
+                        row[t] + x * w[t]
+                    };
                 }
-                for kk in 0..k {
-                    let w: &[f32; TILE_COLS] = dense.weight[kk * n + j0..kk * n + j0 + TILE_COLS]
-                        .try_into()
-                        .expect("a tile");
-                    for (r, row) in acc.iter_mut().enumerate() {
-                        let x = a[(r0 + r) * k + kk];
-                        for t in 0..TILE_COLS {
-                            row[t] = madd(x, w[t], row[t]);
-                        }
-                    }
-                }
-                for (r, row) in acc.iter().enumerate() {
-                    let o = &mut out[(r0 + r) * n + j0..(r0 + r) * n + j0 + TILE_COLS];
-                    for (d, v) in o.iter_mut().zip(row) {
-                        *d = if relu { v.max(0.0) } else { *v };
-                    }
-                }
-                j0 += TILE_COLS;
             }
         }
-        // Rows of a partial tile, and columns past the last full chunk: one at a time.
-        let (first_col, rows_here) = if tr == TILE_ROWS { (full, tr) } else { (0, tr) };
-        if first_col < n {
-            for r in r0..r0 + rows_here {
-                for j in first_col..n {
-                    let mut v = dense.bias[j];
-                    for kk in 0..k {
-                        v = madd(a[r * k + kk], dense.weight[kk * n + j], v);
-                    }
-                    out[r * n + j] = if relu { v.max(0.0) } else { v };
+        for (r, row) in acc.iter().enumerate() {
+            let o = &mut out[(r0 + r) * n + j0..(r0 + r) * n + j0 + C];
+            for (d, v) in o.iter_mut().zip(row) {
+                *d = if relu { v.max(0.0) } else { *v };
+            }
+        }
+    }
+}
+
+/// The AVX2 + FMA tile, 6 × 16, in intrinsics: twelve accumulators stay in registers (the
+/// array version of this shape spilled them), enough independent FMAs to hide their latency.
+#[cfg(target_arch = "x86_64")]
+struct Avx2Tile;
+
+#[cfg(target_arch = "x86_64")]
+impl Tile for Avx2Tile {
+    const ROWS: usize = 6;
+    const COLS: usize = 16;
+
+    #[inline(always)]
+    fn run(dense: &Dense, a: &[f32], r0: usize, j0: usize, out: &mut [f32], relu: bool) {
+        use std::arch::x86_64::*;
+        const R: usize = 6;
+        let (k, n) = (dense.inputs, dense.outputs);
+        assert!(a.len() >= (r0 + R) * k && out.len() >= (r0 + R - 1) * n + j0 + 16);
+        assert!(dense.weight.len() >= k * n && j0 + 16 <= n && dense.bias.len() >= n);
+        // SAFETY: only reached from `forward_batch_avx2` (the CPU has AVX2 and FMA); every
+        // pointer stays inside the slices, as the asserts above check.
+        unsafe {
+            let (w, x, b) = (dense.weight.as_ptr(), a.as_ptr(), dense.bias.as_ptr());
+            let (b0, b1) = (_mm256_loadu_ps(b.add(j0)), _mm256_loadu_ps(b.add(j0 + 8)));
+            let mut acc = [[b0, b1]; R];
+            for kk in 0..k {
+                let w0 = _mm256_loadu_ps(w.add(kk * n + j0));
+                let w1 = _mm256_loadu_ps(w.add(kk * n + j0 + 8));
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let xv = _mm256_broadcast_ss(&*x.add((r0 + r) * k + kk));
+                    row[0] = _mm256_fmadd_ps(xv, w0, row[0]);
+                    row[1] = _mm256_fmadd_ps(xv, w1, row[1]);
                 }
+            }
+            let zero = _mm256_setzero_ps();
+            for (r, row) in acc.iter().enumerate() {
+                let o = out.as_mut_ptr().add((r0 + r) * n + j0);
+                let (v0, v1) = if relu {
+                    (_mm256_max_ps(row[0], zero), _mm256_max_ps(row[1], zero))
+                } else {
+                    (row[0], row[1])
+                };
+                _mm256_storeu_ps(o, v0);
+                _mm256_storeu_ps(o.add(8), v1);
+            }
+        }
+    }
+}
+
+/// The AVX-512 tile, 6 × 32: the AVX2 tile with registers twice as wide.
+#[cfg(target_arch = "x86_64")]
+struct Avx512Tile;
+
+#[cfg(target_arch = "x86_64")]
+impl Tile for Avx512Tile {
+    const ROWS: usize = 6;
+    const COLS: usize = 32;
+
+    #[inline(always)]
+    fn run(dense: &Dense, a: &[f32], r0: usize, j0: usize, out: &mut [f32], relu: bool) {
+        use std::arch::x86_64::*;
+        const R: usize = 6;
+        let (k, n) = (dense.inputs, dense.outputs);
+        assert!(a.len() >= (r0 + R) * k && out.len() >= (r0 + R - 1) * n + j0 + 32);
+        assert!(dense.weight.len() >= k * n && j0 + 32 <= n && dense.bias.len() >= n);
+        // SAFETY: only reached from `forward_batch_avx512` (the CPU has AVX-512F); every
+        // pointer stays inside the slices, as the asserts above check.
+        unsafe {
+            let (w, x, b) = (dense.weight.as_ptr(), a.as_ptr(), dense.bias.as_ptr());
+            let (b0, b1) = (_mm512_loadu_ps(b.add(j0)), _mm512_loadu_ps(b.add(j0 + 16)));
+            let mut acc = [[b0, b1]; R];
+            for kk in 0..k {
+                let w0 = _mm512_loadu_ps(w.add(kk * n + j0));
+                let w1 = _mm512_loadu_ps(w.add(kk * n + j0 + 16));
+                for (r, row) in acc.iter_mut().enumerate() {
+                    let xv = _mm512_set1_ps(*x.add((r0 + r) * k + kk));
+                    row[0] = _mm512_fmadd_ps(xv, w0, row[0]);
+                    row[1] = _mm512_fmadd_ps(xv, w1, row[1]);
+                }
+            }
+            let zero = _mm512_setzero_ps();
+            for (r, row) in acc.iter().enumerate() {
+                let o = out.as_mut_ptr().add((r0 + r) * n + j0);
+                let (v0, v1) = if relu {
+                    (_mm512_max_ps(row[0], zero), _mm512_max_ps(row[1], zero))
+                } else {
+                    (row[0], row[1])
+                };
+                _mm512_storeu_ps(o, v0);
+                _mm512_storeu_ps(o.add(16), v1);
+            }
+        }
+    }
+}
+
+/// `out[r] = act(a[r] · W + b)` for `rows` rows of `a` (row stride `dense.inputs`), written with
+/// row stride `dense.outputs`: full tiles through `T`, the rest as dot products. `FMA` selects
+/// fused multiply-adds (only where the CPU has them).
+#[inline(always)]
+fn dense_rows<const FMA: bool, T: Tile>(
+    dense: &Dense,
+    a: &[f32],
+    rows: usize,
+    out: &mut [f32],
+    relu: bool,
+) {
+    let (k, n) = (dense.inputs, dense.outputs);
+    let full = n - n % T::COLS;
+    let mut r0 = 0;
+    while r0 < rows {
+        let tr = T::ROWS.min(rows - r0);
+        if tr == T::ROWS {
+            for j0 in (0..full).step_by(T::COLS) {
+                T::run(dense, a, r0, j0, out, relu);
+            }
+        }
+        // Rows of a partial tile: every column; full tiles: the columns past the last chunk
+        // (all of a narrow output layer). These run as dot products over the transposed,
+        // contiguous weights: a strided scalar loop there was a third of the time.
+        let first_col = if tr == T::ROWS { full } else { 0 };
+        for r in r0..r0 + tr {
+            let x = &a[r * k..(r + 1) * k];
+            for j in first_col..n {
+                let v = dense.bias[j] + dot::<FMA>(x, &dense.weight_t[j * k..(j + 1) * k]);
+                out[r * n + j] = if relu { v.max(0.0) } else { v };
             }
         }
         r0 += tr;
+    }
+}
+
+/// `x · w` in eight independent lanes (so that it vectorises), summed at the end.
+#[inline(always)]
+fn dot<const FMA: bool>(x: &[f32], w: &[f32]) -> f32 {
+    const LANES: usize = 8;
+    let mut acc = [0f32; LANES];
+    let (xc, wc) = (x.chunks_exact(LANES), w.chunks_exact(LANES));
+    let tail: f32 = xc
+        .remainder()
+        .iter()
+        .zip(wc.remainder())
+        .map(|(a, b)| a * b)
+        .sum();
+    for (xs, ws) in xc.zip(wc) {
+        for l in 0..LANES {
+            acc[l] = if FMA {
+                xs[l].mul_add(ws[l], acc[l])
+            } else {
+                acc[l] + xs[l] * ws[l]
+            };
+        }
+    }
+    acc.iter().sum::<f32>() + tail
+}
+
+/// The instruction sets the batched forward is compiled for, chosen at run time.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kernel {
+    /// AVX-512F: 6 × 32 tiles (about 20 % faster than AVX2 here).
+    #[cfg(target_arch = "x86_64")]
+    Avx512,
+    /// AVX2 + FMA: 6 × 16 tiles.
+    #[cfg(target_arch = "x86_64")]
+    Avx2,
+    /// Any CPU.
+    Portable,
+}
+
+impl Kernel {
+    /// Every kernel this CPU can run, fastest first.
+    fn available() -> Vec<Kernel> {
+        let mut kernels = Vec::new();
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                kernels.push(Kernel::Avx512);
+            }
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                kernels.push(Kernel::Avx2);
+            }
+        }
+        kernels.push(Kernel::Portable);
+        kernels
+    }
+
+    /// The fastest kernel this CPU can run (detected once).
+    fn detect() -> Kernel {
+        static BEST: std::sync::OnceLock<Kernel> = std::sync::OnceLock::new();
+        *BEST.get_or_init(|| Kernel::available()[0])
     }
 }
 
@@ -194,15 +381,29 @@ impl InferenceMlp {
         out: &mut [f32],
         scratch: &mut BatchScratch,
     ) {
-        #[cfg(target_arch = "x86_64")]
-        {
-            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                // SAFETY: the CPU supports the features the function is compiled for.
-                unsafe { self.forward_batch_avx2(x, branch, out, scratch) };
-                return;
+        self.forward_batch_with(Kernel::detect(), x, branch, out, scratch);
+    }
+
+    /// [`forward_batch`](Self::forward_batch) through a given kernel (one of
+    /// [`Kernel::available`]).
+    fn forward_batch_with(
+        &self,
+        kernel: Kernel,
+        x: &[f32],
+        branch: &[usize],
+        out: &mut [f32],
+        scratch: &mut BatchScratch,
+    ) {
+        match kernel {
+            // SAFETY: `Kernel::detect`/`available` return these only on CPUs with the features.
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx512 => unsafe { self.forward_batch_avx512(x, branch, out, scratch) },
+            #[cfg(target_arch = "x86_64")]
+            Kernel::Avx2 => unsafe { self.forward_batch_avx2(x, branch, out, scratch) },
+            Kernel::Portable => {
+                self.forward_batch_impl::<false, PortableTile<false>>(x, branch, out, scratch)
             }
         }
-        self.forward_batch_impl::<false>(x, branch, out, scratch);
     }
 
     #[cfg(target_arch = "x86_64")]
@@ -214,11 +415,23 @@ impl InferenceMlp {
         out: &mut [f32],
         scratch: &mut BatchScratch,
     ) {
-        self.forward_batch_impl::<true>(x, branch, out, scratch);
+        self.forward_batch_impl::<true, Avx2Tile>(x, branch, out, scratch);
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    unsafe fn forward_batch_avx512(
+        &self,
+        x: &[f32],
+        branch: &[usize],
+        out: &mut [f32],
+        scratch: &mut BatchScratch,
+    ) {
+        self.forward_batch_impl::<true, Avx512Tile>(x, branch, out, scratch);
     }
 
     #[inline(always)]
-    fn forward_batch_impl<const FMA: bool>(
+    fn forward_batch_impl<const FMA: bool, T: Tile>(
         &self,
         x: &[f32],
         branch: &[usize],
@@ -229,7 +442,7 @@ impl InferenceMlp {
         let (t, a) = (&self.trunk, self.shape.outputs());
         assert!(x.len() >= n * t.inputs && out.len() >= n * a, "batch sizes");
         s.features.resize(n * t.outputs, 0.0);
-        dense_rows::<FMA>(t, x, n, &mut s.features, true);
+        dense_rows::<FMA, T>(t, x, n, &mut s.features, true);
         for (b, (hid, outl)) in self.branches.iter().enumerate() {
             s.rows.clear();
             s.rows.extend((0..n).filter(|&i| branch[i] == b));
@@ -243,9 +456,9 @@ impl InferenceMlp {
                     .copy_from_slice(&s.features[r * t.outputs..(r + 1) * t.outputs]);
             }
             s.hidden.resize(m * hid.outputs, 0.0);
-            dense_rows::<FMA>(hid, &s.gathered, m, &mut s.hidden, true);
+            dense_rows::<FMA, T>(hid, &s.gathered, m, &mut s.hidden, true);
             s.outputs.resize(m * a, 0.0);
-            dense_rows::<FMA>(outl, &s.hidden, m, &mut s.outputs, false);
+            dense_rows::<FMA, T>(outl, &s.hidden, m, &mut s.outputs, false);
             for (k, &r) in s.rows.iter().enumerate() {
                 for c in 0..a {
                     let (lo, hi) = (self.shape.output_low[c], self.shape.output_high[c]);
@@ -300,9 +513,12 @@ mod tests {
     #[test]
     fn batched_agrees_with_burn() {
         let device = Device::flex();
-        for (inputs, trunk, branch_hidden, n) in
-            [(12, 128, 64, 256), (7, 40, 20, 13), (3, 16, 16, 1)]
-        {
+        for (inputs, trunk, branch_hidden, n) in [
+            (12, 128, 64, 256),
+            (7, 40, 20, 13),
+            (3, 16, 16, 1),
+            (9, 96, 48, 77),
+        ] {
             let shape = NetworkShape {
                 inputs,
                 trunk_hidden: trunk,
@@ -323,16 +539,20 @@ mod tests {
                 .into_iter()
                 .map(|o| o.into_data().try_to_vec::<f32>().unwrap())
                 .collect();
-            let mut got = vec![0f32; n * 2];
-            fast.forward_batch(&xs, &branch, &mut got, &mut BatchScratch::default());
-            for r in 0..n {
-                for k in 0..2 {
-                    let w = want[branch[r]][r * 2 + k];
-                    assert!(
-                        (got[r * 2 + k] - w).abs() < 1e-4,
-                        "{inputs}/{trunk}/{branch_hidden} row {r}: {} vs {w}",
-                        got[r * 2 + k]
-                    );
+            // Every kernel this CPU has, not only the one `forward_batch` picks.
+            for kernel in Kernel::available() {
+                let mut got = vec![0f32; n * 2];
+                let mut scratch = BatchScratch::default();
+                fast.forward_batch_with(kernel, &xs, &branch, &mut got, &mut scratch);
+                for r in 0..n {
+                    for k in 0..2 {
+                        let w = want[branch[r]][r * 2 + k];
+                        assert!(
+                            (got[r * 2 + k] - w).abs() < 1e-4,
+                            "{kernel:?} {inputs}/{trunk}/{branch_hidden} row {r}: {} vs {w}",
+                            got[r * 2 + k]
+                        );
+                    }
                 }
             }
         }
