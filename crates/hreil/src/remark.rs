@@ -250,14 +250,7 @@ mod tests {
             reward_scale: 0.1,
             ..PpoConfig::default()
         };
-        let trained = ppo::train(
-            &mut vec_env,
-            &config,
-            &nearmiss_learn::default_device(),
-            Default::default(),
-            |_| {},
-        )
-        .unwrap();
+        let trained = ppo::train(&mut vec_env, &config, Default::default(), |_| {}).unwrap();
         let mut policy = trained.policy;
         let total = play(|s| {
             let mut obs = [0f32; STATES];

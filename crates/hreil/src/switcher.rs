@@ -142,7 +142,6 @@ pub fn train_switcher(
     let trained = ppo::train(
         &mut env,
         &config.ppo,
-        &nearmiss_learn::default_device(),
         PpoCheckpointing {
             dir: Some(&ck),
             resume,

@@ -12,6 +12,7 @@
 //! Models run on any burn device: the CPU default is [`default_device`] (burn's Flex backend);
 //! the `cuda` feature adds `Device::cuda(0)`.
 
+pub mod actor_critic;
 pub mod bench;
 pub mod checkpoint;
 pub mod error;

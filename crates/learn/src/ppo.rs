@@ -11,25 +11,20 @@
 //!   in the saved policy), since driving observations are in metres and m/s;
 //! - rewards are multiplied by `reward_scale`, so that a −100 collision does not swamp the value
 //!   loss;
-//! - gradient clipping is burn's per-parameter norm clipping, not one global norm;
 //! - the hidden activation is ReLU by default (tanh, CleanRL's, is an option): see
 //!   [`PpoConfig::activation`].
 //!
-//! Rollouts run on a hand-written forward pass ([`PpoPolicy`]) copied from the burn networks
-//! after every update: the environments are stepped a few thousand times per update and burn's
-//! small-batch forward would dominate. Action sampling uses the trainer's seeded generator, so
+//! The networks, their gradients and Adam are plain arrays ([`crate::actor_critic`]: at this
+//! size burn's dispatch and autodiff bookkeeping cost more than the arithmetic); rollouts run
+//! on [`PpoPolicy`], a copy of the networks made after every update. Action sampling uses the trainer's seeded generator, so
 //! a run is a function of its seed (and of the environment, which must itself be
 //! deterministic).
 
+use crate::actor_critic::{
+    clip_global_norm, ActorCritic, Adam, LayerSlot, LossCoefficients, Minibatch, Workspace,
+};
 use crate::checkpoint::write_atomically;
 use crate::error::LearnError;
-use burn::module::Param;
-use burn::nn::Linear;
-use burn::optim::grad_clipping::GradientClippingConfig;
-use burn::optim::{AdamConfig, GradientsParams};
-use burn::prelude::*;
-use burn::store::{ModuleSnapshot, SafetensorsStore};
-use burn::tensor::activation::log_softmax;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -96,15 +91,15 @@ pub struct PpoConfig {
     pub ent_coef: f64,
     /// Value-loss coefficient.
     pub vf_coef: f64,
-    /// Gradient norm limit (per parameter tensor).
+    /// Limit of the gradient's global L2 norm.
     pub max_grad_norm: f64,
     /// Stop an update's epochs early when the approximate KL exceeds this.
     pub target_kl: Option<f64>,
     /// Width of both hidden layers.
     pub hidden: usize,
-    /// Hidden activation: `relu` (default) or `tanh` (CleanRL's). On the CPU, burn computes
-    /// tanh element by element through libm; with tanh it took 60 % of a high-level training
-    /// run, with ReLU the environment dominates again.
+    /// Hidden activation: `relu` (default) or `tanh` (CleanRL's). ReLU was chosen when the
+    /// networks were burn's, whose CPU tanh (libm, element by element) took 60 % of a training
+    /// run; the studies are tuned and verified with it.
     pub activation: Activation,
     /// Rewards are multiplied by this before learning (returns are reported unscaled).
     pub reward_scale: f64,
@@ -154,13 +149,6 @@ impl Activation {
     fn apply(self, x: f32) -> f32 {
         match self {
             Activation::Relu => x.max(0.0),
-            Activation::Tanh => x.tanh(),
-        }
-    }
-
-    fn tensor(self, x: Tensor<2>) -> Tensor<2> {
-        match self {
-            Activation::Relu => burn::tensor::activation::relu(x),
             Activation::Tanh => x.tanh(),
         }
     }
@@ -222,116 +210,6 @@ impl UpdateLog {
     }
 }
 
-/// The actor and the critic.
-#[derive(Module, Debug)]
-pub struct ActorCritic {
-    actor: [Linear; 3],
-    critic: [Linear; 3],
-    #[module(skip)]
-    activation: Activation,
-}
-
-impl ActorCritic {
-    /// Fresh networks with CleanRL's orthogonal initialisation (gain √2 for hidden layers,
-    /// 0.01 for the actor's output, 1 for the critic's; zero biases), drawn from `seed`.
-    pub fn new(
-        inputs: usize,
-        hidden: usize,
-        actions: usize,
-        activation: Activation,
-        seed: u64,
-        device: &Device,
-    ) -> Self {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        let mut layer = |i, o, gain| orthogonal_linear(i, o, gain, &mut rng, device);
-        let s2 = std::f64::consts::SQRT_2;
-        let actor = [
-            layer(inputs, hidden, s2),
-            layer(hidden, hidden, s2),
-            layer(hidden, actions, 0.01),
-        ];
-        let critic = [
-            layer(inputs, hidden, s2),
-            layer(hidden, hidden, s2),
-            layer(hidden, 1, 1.0),
-        ];
-        Self {
-            actor,
-            critic,
-            activation,
-        }
-    }
-
-    fn mlp(&self, layers: &[Linear; 3], x: Tensor<2>) -> Tensor<2> {
-        let h = self.activation.tensor(layers[0].forward(x));
-        let h = self.activation.tensor(layers[1].forward(h));
-        layers[2].forward(h)
-    }
-
-    /// Action logits `[batch, actions]` for normalised observations `[batch, inputs]`.
-    pub fn logits(&self, x: Tensor<2>) -> Tensor<2> {
-        self.mlp(&self.actor, x)
-    }
-
-    /// State values `[batch, 1]`.
-    pub fn value(&self, x: Tensor<2>) -> Tensor<2> {
-        self.mlp(&self.critic, x)
-    }
-}
-
-/// A dense layer with orthogonal weights (scaled by `gain`) and zero biases.
-fn orthogonal_linear(
-    inputs: usize,
-    outputs: usize,
-    gain: f64,
-    rng: &mut ChaCha8Rng,
-    device: &Device,
-) -> Linear {
-    let w = orthogonal(inputs, outputs, gain, rng);
-    Linear {
-        weight: Param::from_tensor(Tensor::<2>::from_data(
-            TensorData::new(w, [inputs, outputs]),
-            device,
-        )),
-        bias: Some(Param::from_tensor(Tensor::<1>::zeros([outputs], device))),
-    }
-}
-
-/// A `rows × cols` row-major matrix whose columns (if rows ≥ cols) or rows are orthonormal,
-/// times `gain`: Gram–Schmidt on standard normal draws.
-fn orthogonal(rows: usize, cols: usize, gain: f64, rng: &mut ChaCha8Rng) -> Vec<f32> {
-    let (long, short) = (rows.max(cols), rows.min(cols));
-    // `short` vectors of length `long`, made orthonormal.
-    let mut v: Vec<Vec<f64>> = (0..short)
-        .map(|_| (0..long).map(|_| standard_normal(rng)).collect())
-        .collect();
-    for i in 0..short {
-        let (done, rest) = v.split_at_mut(i);
-        let vi = &mut rest[0];
-        for vj in done.iter() {
-            let d: f64 = vi.iter().zip(vj).map(|(a, b)| a * b).sum();
-            vi.iter_mut().zip(vj).for_each(|(a, b)| *a -= d * b);
-        }
-        let n = vi.iter().map(|x| x * x).sum::<f64>().sqrt().max(1e-12);
-        vi.iter_mut().for_each(|x| *x /= n);
-    }
-    let mut m = vec![0f32; rows * cols];
-    for r in 0..rows {
-        for c in 0..cols {
-            let x = if rows >= cols { v[c][r] } else { v[r][c] };
-            m[r * cols + c] = (gain * x) as f32;
-        }
-    }
-    m
-}
-
-fn standard_normal(rng: &mut ChaCha8Rng) -> f64 {
-    // Box–Muller; 1 − u keeps the logarithm finite.
-    let u: f64 = 1.0 - rng.random::<f64>();
-    let v: f64 = rng.random::<f64>();
-    (-2.0 * u.ln()).sqrt() * (std::f64::consts::TAU * v).cos()
-}
-
 /// Running mean and variance of observations (Welford, merged per batch).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct RunningNormalizer {
@@ -389,17 +267,13 @@ struct Dense {
 }
 
 impl Dense {
-    fn from_linear(l: &Linear) -> Self {
-        let [inputs, outputs] = l.weight.val().dims();
-        let data = |t: Tensor<1>| t.into_data().try_to_vec::<f32>().unwrap_or_default();
+    fn from_slot(slot: &LayerSlot, params: &[f32]) -> Self {
+        let (weight, bias) = slot.split(params);
         Self {
-            inputs,
-            outputs,
-            weight: data(l.weight.val().reshape([inputs * outputs])),
-            bias: l
-                .bias
-                .as_ref()
-                .map_or(vec![0.0; outputs], |b| data(b.val())),
+            inputs: slot.inputs,
+            outputs: slot.outputs,
+            weight: weight.to_vec(),
+            bias: bias.to_vec(),
         }
     }
 
@@ -451,8 +325,16 @@ impl PpoPolicy {
         Self {
             normalizer: normalizer.clone(),
             activation: net.activation,
-            actor: net.actor.iter().map(Dense::from_linear).collect(),
-            critic: net.critic.iter().map(Dense::from_linear).collect(),
+            actor: net
+                .actor
+                .iter()
+                .map(|l| Dense::from_slot(l, &net.params))
+                .collect(),
+            critic: net
+                .critic
+                .iter()
+                .map(|l| Dense::from_slot(l, &net.params))
+                .collect(),
             scratch: Scratch::default(),
         }
     }
@@ -506,15 +388,7 @@ impl PpoPolicy {
     /// An action sampled from the policy with `u` ∈ [0, 1), and its log-probability.
     pub fn sample(&mut self, obs: &[f32], u: f64) -> (usize, f32) {
         let p = self.probabilities(obs);
-        let mut acc = 0.0f64;
-        let mut choice = p.len() - 1;
-        for (i, &pi) in p.iter().enumerate() {
-            acc += pi as f64;
-            if u < acc {
-                choice = i;
-                break;
-            }
-        }
+        let choice = sample_index(&p, u);
         (choice, p[choice].max(1e-30).ln())
     }
 
@@ -551,6 +425,18 @@ impl PpoPolicy {
     }
 }
 
+/// The index that `u` ∈ [0, 1) falls on in the cumulative distribution of `p`.
+fn sample_index(p: &[f32], u: f64) -> usize {
+    let mut acc = 0.0f64;
+    for (i, &pi) in p.iter().enumerate() {
+        acc += pi as f64;
+        if u < acc {
+            return i;
+        }
+    }
+    p.len() - 1
+}
+
 fn softmax(z: &[f32]) -> Vec<f32> {
     let m = z.iter().copied().fold(f32::NEG_INFINITY, f32::max);
     let e: Vec<f32> = z.iter().map(|&x| (x - m).exp()).collect();
@@ -571,7 +457,7 @@ fn argmax(z: &[f32]) -> usize {
 /// Where checkpoints go and whether to resume from them.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct PpoCheckpointing<'a> {
-    /// Directory of `ppo-checkpoint.json` / `.safetensors` (none: no checkpoints).
+    /// Directory of `ppo-checkpoint.json` (none: no checkpoints).
     pub dir: Option<&'a Path>,
     /// Continue from the checkpoint in `dir`.
     pub resume: bool,
@@ -579,8 +465,9 @@ pub struct PpoCheckpointing<'a> {
     pub every: usize,
 }
 
+/// Everything a resumed run needs, in one file (so it is only ever seen whole).
 #[derive(Serialize, Deserialize)]
-struct PpoCheckpointMeta {
+struct PpoCheckpoint {
     format: String,
     config: PpoConfig,
     inputs: usize,
@@ -588,10 +475,14 @@ struct PpoCheckpointMeta {
     update: usize,
     global_step: u64,
     normalizer: RunningNormalizer,
+    network: ActorCritic,
+    optimizer: Adam,
     log: Vec<UpdateLog>,
 }
 
-const CHECKPOINT_FORMAT: &str = "nearmiss-ppo-checkpoint-1";
+/// Version 1 kept burn's weights beside the metadata; version 2 is one JSON file.
+const CHECKPOINT_FORMAT: &str = "nearmiss-ppo-checkpoint-2";
+const CHECKPOINT_FILE: &str = "ppo-checkpoint.json";
 
 /// The result of training.
 #[derive(Clone, Debug)]
@@ -609,57 +500,46 @@ fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> LearnError + '_ {
     }
 }
 
-fn save_checkpoint(
-    dir: &Path,
-    net: &ActorCritic,
-    meta: &PpoCheckpointMeta,
-) -> Result<(), LearnError> {
+fn save_checkpoint(dir: &Path, checkpoint: &PpoCheckpoint) -> Result<(), LearnError> {
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let mut store = SafetensorsStore::from_bytes(None);
-    net.save_into(&mut store)
-        .map_err(|e| LearnError::Mismatch {
-            path: "<memory>".into(),
-            message: e.to_string(),
-        })?;
-    let bytes = store.get_bytes().map_err(|e| LearnError::Mismatch {
-        path: "<memory>".into(),
-        message: e.to_string(),
-    })?;
-    write_atomically(&dir.join("ppo-checkpoint.safetensors"), &bytes)?;
-    let json = serde_json::to_vec_pretty(meta).unwrap_or_default();
-    // The metadata last: a checkpoint is only ever seen whole.
-    write_atomically(&dir.join("ppo-checkpoint.json"), &json)
+    // Floats print in their shortest round-tripping form: a resumed network is bit-identical.
+    let json = serde_json::to_vec(checkpoint).map_err(|e| LearnError::Data(e.to_string()))?;
+    write_atomically(&dir.join(CHECKPOINT_FILE), &json)
 }
 
 fn load_checkpoint(
     dir: &Path,
-    net: ActorCritic,
     config: &PpoConfig,
     inputs: usize,
     actions: usize,
-) -> Result<(ActorCritic, PpoCheckpointMeta), LearnError> {
-    let mpath = dir.join("ppo-checkpoint.json");
-    let p = mpath.display().to_string();
-    let bytes = std::fs::read(&mpath).map_err(io_err(&mpath))?;
-    let meta: PpoCheckpointMeta =
-        serde_json::from_slice(&bytes).map_err(|e| LearnError::Mismatch {
-            path: p.clone(),
-            message: format!("not a PPO checkpoint: {e}"),
-        })?;
+) -> Result<PpoCheckpoint, LearnError> {
+    let path = dir.join(CHECKPOINT_FILE);
+    let p = path.display().to_string();
+    let bytes = std::fs::read(&path).map_err(io_err(&path))?;
     let refuse = |message: String| LearnError::Mismatch {
         path: p.clone(),
         message,
     };
-    if meta.format != CHECKPOINT_FORMAT {
-        return Err(refuse(format!("unknown format {:?}", meta.format)));
-    }
-    if meta.inputs != inputs || meta.actions != actions {
+    // The format first, so that an old or foreign file gets a message about that.
+    let format = serde_json::from_slice::<serde_json::Value>(&bytes)
+        .map_err(|e| refuse(format!("not a PPO checkpoint: {e}")))?
+        .get("format")
+        .and_then(|f| f.as_str().map(str::to_owned));
+    if format.as_deref() != Some(CHECKPOINT_FORMAT) {
         return Err(refuse(format!(
-            "the checkpoint is for {} inputs and {} actions, the environment has {inputs} and {actions}",
-            meta.inputs, meta.actions
+            "checkpoint format {format:?}, this version reads {CHECKPOINT_FORMAT:?} \
+             (start the run again without --resume)"
         )));
     }
-    let mut same = meta.config.clone();
+    let ck: PpoCheckpoint =
+        serde_json::from_slice(&bytes).map_err(|e| refuse(format!("not a PPO checkpoint: {e}")))?;
+    if ck.inputs != inputs || ck.actions != actions {
+        return Err(refuse(format!(
+            "the checkpoint is for {} inputs and {} actions, the environment has {inputs} and {actions}",
+            ck.inputs, ck.actions
+        )));
+    }
+    let mut same = ck.config.clone();
     same.total_timesteps = config.total_timesteps;
     if &same != config {
         return Err(refuse(
@@ -667,35 +547,28 @@ fn load_checkpoint(
                 .into(),
         ));
     }
-    let wpath = dir.join("ppo-checkpoint.safetensors");
-    let weights = std::fs::read(&wpath).map_err(io_err(&wpath))?;
-    let mut store = SafetensorsStore::from_bytes(Some(weights));
-    let mut net = net;
-    let applied = net
-        .load_from(&mut store)
-        .map_err(|e| LearnError::Mismatch {
-            path: wpath.display().to_string(),
-            message: e.to_string(),
-        })?;
-    if !applied.is_success() {
-        return Err(LearnError::Mismatch {
-            path: wpath.display().to_string(),
-            message: format!("the weights do not fit the networks: {applied}"),
-        });
+    let n = ck.network.params.len();
+    if !ck.network.is_consistent()
+        || ck.network.inputs() != inputs
+        || ck.network.actions() != actions
+        || ck.optimizer.m.len() != n
+        || ck.optimizer.v.len() != n
+    {
+        return Err(refuse(
+            "the networks or optimiser state do not fit together (corrupt file?)".into(),
+        ));
     }
-    Ok((net, meta))
+    Ok(ck)
 }
 
 /// Trains a policy on `env` with PPO; `on_update` sees every update's log.
 ///
-/// With checkpointing, the networks, the observation statistics and the log are saved every
-/// `every` updates and at the end; `resume` continues from them (Adam's moments restart and the
-/// environments begin fresh episodes, so a resumed run is close to, not identical with, an
-/// uninterrupted one).
+/// With checkpointing, the networks, Adam's state, the observation statistics and the log are
+/// saved every `every` updates and at the end; `resume` continues from them (the environments
+/// begin fresh episodes, so a resumed run is close to, not identical with, an uninterrupted one).
 pub fn train<E: DiscreteVecEnv>(
     env: &mut E,
     config: &PpoConfig,
-    device: &Device,
     checkpoints: PpoCheckpointing<'_>,
     mut on_update: impl FnMut(&UpdateLog),
 ) -> Result<PpoTrained, LearnError> {
@@ -710,15 +583,8 @@ pub fn train<E: DiscreteVecEnv>(
     let batch = n * steps;
     let minibatch = (batch / config.num_minibatches.max(1)).max(1);
     let num_updates = (config.total_timesteps / batch as u64).max(1) as usize;
-    let device = device.clone().autodiff();
-    let mut net = ActorCritic::new(
-        d,
-        config.hidden,
-        na,
-        config.activation,
-        config.seed,
-        &device,
-    );
+    let mut net = ActorCritic::new(d, config.hidden, na, config.activation, config.seed);
+    let mut optim = Adam::new(net.params.len());
     let mut normalizer = RunningNormalizer::new(d);
     let mut log: Vec<UpdateLog> = Vec::new();
     let mut first_update = 1;
@@ -727,15 +593,22 @@ pub fn train<E: DiscreteVecEnv>(
         let dir = checkpoints
             .dir
             .ok_or_else(|| LearnError::Data("resuming needs a checkpoint directory".into()))?;
-        let (loaded, meta) = load_checkpoint(dir, net, config, d, na)?;
-        net = loaded;
-        normalizer = meta.normalizer;
-        log = meta.log;
-        first_update = meta.update + 1;
-        global_step = meta.global_step;
+        let ck = load_checkpoint(dir, config, d, na)?;
+        net = ck.network;
+        optim = ck.optimizer;
+        normalizer = ck.normalizer;
+        log = ck.log;
+        first_update = ck.update + 1;
+        global_step = ck.global_step;
     }
-    let clipping = GradientClippingConfig::Norm(config.max_grad_norm as f32);
-    let mut optim = AdamConfig::new().with_grad_clipping(Some(clipping)).init();
+    let coefficients = LossCoefficients {
+        clip: config.clip_coef as f32,
+        clip_value: config.clip_vloss,
+        entropy: config.ent_coef as f32,
+        value: config.vf_coef as f32,
+    };
+    let mut workspaces: [Workspace; 2] = Default::default();
+    let mut grad = Vec::new();
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5050_4f5f_7365_6564);
     rng.set_stream(first_update as u64);
 
@@ -754,6 +627,7 @@ pub fn train<E: DiscreteVecEnv>(
     let mut next_obs = env.reset(env_seed).to_vec();
     let mut next_done = vec![false; n];
     let mut row = vec![0f32; d];
+    let (mut step_logits, mut step_values) = (Vec::new(), Vec::new());
 
     for update in first_update..=num_updates {
         let start = Instant::now();
@@ -763,21 +637,27 @@ pub fn train<E: DiscreteVecEnv>(
         } else {
             config.learning_rate
         };
-        let mut policy = PpoPolicy::from_networks(&net, &normalizer);
         let (mut finished_returns, mut finished_lengths) = (Vec::new(), Vec::new());
         for t in 0..steps {
             normalizer.update(&next_obs);
-            policy.normalizer = normalizer.clone();
+            let rows = &mut obs_buf[t * n * d..(t + 1) * n * d];
+            rows.copy_from_slice(&next_obs);
+            rows.chunks_exact_mut(d).for_each(|r| normalizer.apply(r));
+            // The whole step's observations through both networks at once.
+            net.evaluate(
+                rows,
+                n,
+                &mut workspaces[0],
+                &mut step_logits,
+                &mut step_values,
+            );
             for i in 0..n {
                 let k = t * n + i;
-                let o = &next_obs[i * d..(i + 1) * d];
-                row.copy_from_slice(o);
-                normalizer.apply(&mut row);
-                obs_buf[k * d..(k + 1) * d].copy_from_slice(&row);
-                let (a, lp) = policy.sample(o, rng.random::<f64>());
-                values[k] = policy.value(o);
+                let p = softmax(&step_logits[i * na..(i + 1) * na]);
+                let a = sample_index(&p, rng.random::<f64>());
+                values[k] = step_values[i];
                 actions[k] = a;
-                logprobs[k] = lp;
+                logprobs[k] = p[a].max(1e-30).ln();
                 dones[k] = next_done[i];
                 step_actions[i] = a;
             }
@@ -794,7 +674,10 @@ pub fn train<E: DiscreteVecEnv>(
                 ep_length[i] += 1;
                 if tr.truncated && !tr.terminated {
                     if let Some(f) = env.final_observation(i) {
-                        r += config.gamma * policy.value(f) as f64;
+                        row.copy_from_slice(f);
+                        normalizer.apply(&mut row);
+                        let v = net.value(&row, &mut workspaces[1]);
+                        r += config.gamma * v as f64;
                     }
                 }
                 rewards[k] = r;
@@ -808,13 +691,24 @@ pub fn train<E: DiscreteVecEnv>(
             }
         }
         // GAE, backwards; `dones[k]` says the observation at k began a new episode.
+        let mut last_rows = next_obs.clone();
+        last_rows
+            .chunks_exact_mut(d)
+            .for_each(|r| normalizer.apply(r));
+        net.evaluate(
+            &last_rows,
+            n,
+            &mut workspaces[0],
+            &mut step_logits,
+            &mut step_values,
+        );
         let mut advantages = vec![0f64; batch];
         let mut last = vec![0f64; n];
         for t in (0..steps).rev() {
             for i in 0..n {
                 let k = t * n + i;
                 let (next_nonterminal, next_value) = if t + 1 == steps {
-                    let nv = policy.value(&next_obs[i * d..(i + 1) * d]) as f64;
+                    let nv = step_values[i] as f64;
                     (if next_done[i] { 0.0 } else { 1.0 }, nv)
                 } else {
                     let k1 = (t + 1) * n + i;
@@ -836,85 +730,58 @@ pub fn train<E: DiscreteVecEnv>(
         let mut order: Vec<usize> = (0..batch).collect();
         let (mut pg_l, mut v_l, mut ent_l, mut kl, mut clipfracs) =
             (0.0, 0.0, 0.0, 0.0, Vec::new());
+        let (mut bx, mut b_actions, mut b_old_lp, mut b_adv, mut b_ret, mut b_old_v) = (
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+            Vec::new(),
+        );
         'epochs: for _ in 0..config.update_epochs {
             shuffle(&mut order, &mut rng);
             for mb in order.chunks(minibatch) {
                 let m = mb.len();
-                let mut bx = Vec::with_capacity(m * d);
-                let mut onehot = vec![0f32; m * na];
-                let (mut old_lp, mut adv, mut ret, mut old_v) = (
-                    Vec::with_capacity(m),
-                    Vec::with_capacity(m),
-                    Vec::with_capacity(m),
-                    Vec::with_capacity(m),
-                );
-                for (j, &k) in mb.iter().enumerate() {
+                bx.clear();
+                b_actions.clear();
+                b_old_lp.clear();
+                b_adv.clear();
+                b_ret.clear();
+                b_old_v.clear();
+                for &k in mb {
                     bx.extend_from_slice(&obs_buf[k * d..(k + 1) * d]);
-                    onehot[j * na + actions[k]] = 1.0;
-                    old_lp.push(logprobs[k]);
-                    adv.push(advantages[k] as f32);
-                    ret.push(returns[k] as f32);
-                    old_v.push(values[k]);
+                    b_actions.push(actions[k]);
+                    b_old_lp.push(logprobs[k]);
+                    b_adv.push(advantages[k] as f32);
+                    b_ret.push(returns[k] as f32);
+                    b_old_v.push(values[k]);
                 }
                 if config.norm_adv && m > 1 {
-                    let mean = adv.iter().sum::<f32>() / m as f32;
-                    let sd = (adv.iter().map(|a| (a - mean) * (a - mean)).sum::<f32>()
+                    let mean = b_adv.iter().sum::<f32>() / m as f32;
+                    let sd = (b_adv.iter().map(|a| (a - mean) * (a - mean)).sum::<f32>()
                         / (m - 1) as f32)
                         .sqrt();
-                    adv.iter_mut().for_each(|a| *a = (*a - mean) / (sd + 1e-8));
+                    b_adv
+                        .iter_mut()
+                        .for_each(|a| *a = (*a - mean) / (sd + 1e-8));
                 }
-                let col = |v: Vec<f32>| Tensor::<2>::from_data(TensorData::new(v, [m, 1]), &device);
-                let x = Tensor::<2>::from_data(TensorData::new(bx, [m, d]), &device);
-                let oh = Tensor::<2>::from_data(TensorData::new(onehot, [m, na]), &device);
-                let (old_lp, adv, ret, old_v) = (col(old_lp), col(adv), col(ret), col(old_v));
-
-                let logp_all = log_softmax(net.logits(x.clone()), 1);
-                let new_lp = (logp_all.clone() * oh).sum_dim(1);
-                let entropy = (logp_all.clone().exp() * logp_all).sum_dim(1).neg().mean();
-                let logratio = new_lp - old_lp;
-                let ratio = logratio.clone().exp();
-                {
-                    let lr_v = logratio.clone().detach().into_data().try_to_vec::<f32>();
-                    let r_v = ratio.clone().detach().into_data().try_to_vec::<f32>();
-                    if let (Ok(lr_v), Ok(r_v)) = (lr_v, r_v) {
-                        kl = lr_v
-                            .iter()
-                            .zip(&r_v)
-                            .map(|(l, r)| ((r - 1.0) - l) as f64)
-                            .sum::<f64>()
-                            / m as f64;
-                        let clipped = r_v
-                            .iter()
-                            .filter(|r| ((**r as f64) - 1.0).abs() > config.clip_coef)
-                            .count();
-                        clipfracs.push(clipped as f64 / m as f64);
-                    }
-                }
-                let c = config.clip_coef as f32;
-                let pg1 = adv.clone().neg() * ratio.clone();
-                let pg2 = adv.neg() * ratio.clamp(1.0 - c, 1.0 + c);
-                let pg_loss = pg1.max_pair(pg2).mean();
-                let new_v = net.value(x);
-                let v_loss = if config.clip_vloss {
-                    let unclipped = (new_v.clone() - ret.clone()).square();
-                    let clipped_v = old_v.clone() + (new_v - old_v).clamp(-c, c);
-                    let clipped = (clipped_v - ret).square();
-                    unclipped.max_pair(clipped).mean() * 0.5
-                } else {
-                    (new_v - ret).square().mean() * 0.5
+                let batch = Minibatch {
+                    obs: &bx,
+                    actions: &b_actions,
+                    old_logprob: &b_old_lp,
+                    advantages: &b_adv,
+                    returns: &b_ret,
+                    old_values: &b_old_v,
                 };
-                let loss = pg_loss.clone() - entropy.clone() * config.ent_coef as f32
-                    + v_loss.clone() * config.vf_coef as f32;
-                let scalar = |t: Tensor<1>| t.into_scalar::<f32>() as f64;
-                pg_l = scalar(pg_loss);
-                v_l = scalar(v_loss);
-                ent_l = scalar(entropy);
-                let total = loss.clone().detach().into_scalar::<f32>();
-                if !total.is_finite() {
+                let terms = net.gradient(&batch, &coefficients, &mut workspaces, &mut grad);
+                if !terms.total.is_finite() {
                     return Err(LearnError::Diverged { epoch: update });
                 }
-                let grads = GradientsParams::from_grads(loss.backward(), &net);
-                net = optim.step(lr, net, grads);
+                (pg_l, v_l, ent_l, kl) =
+                    (terms.policy, terms.value, terms.entropy, terms.approx_kl);
+                clipfracs.push(terms.clip_fraction);
+                clip_global_norm(&mut grad, config.max_grad_norm);
+                optim.step(&mut net.params, &grad, lr);
             }
             if config.target_kl.is_some_and(|t| kl > t) {
                 break 'epochs;
@@ -960,7 +827,7 @@ pub fn train<E: DiscreteVecEnv>(
         if let Some(dir) = checkpoints.dir {
             let due = checkpoints.every > 0 && update % checkpoints.every == 0;
             if due || update == num_updates {
-                let meta = PpoCheckpointMeta {
+                let checkpoint = PpoCheckpoint {
                     format: CHECKPOINT_FORMAT.into(),
                     config: config.clone(),
                     inputs: d,
@@ -968,9 +835,11 @@ pub fn train<E: DiscreteVecEnv>(
                     update,
                     global_step,
                     normalizer: normalizer.clone(),
+                    network: net.clone(),
+                    optimizer: optim.clone(),
                     log: log.clone(),
                 };
-                save_checkpoint(dir, &net, &meta)?;
+                save_checkpoint(dir, &checkpoint)?;
             }
         }
     }
@@ -1063,14 +932,7 @@ mod tests {
     #[test]
     fn learns_a_contextual_bandit() {
         let mut env = Bandit::new(8);
-        let t = train(
-            &mut env,
-            &config(),
-            &Device::flex(),
-            Default::default(),
-            |_| {},
-        )
-        .unwrap();
+        let t = train(&mut env, &config(), Default::default(), |_| {}).unwrap();
         let mut p = t.policy;
         assert_eq!(p.greedy(&[1.0]), 1);
         assert_eq!(p.greedy(&[-1.0]), 0);
@@ -1087,7 +949,7 @@ mod tests {
                 total_timesteps: 4 * 64 * 3,
                 ..config()
             };
-            train(&mut env, &c, &Device::flex(), Default::default(), |_| {})
+            train(&mut env, &c, Default::default(), |_| {})
                 .unwrap()
                 .policy
         };
@@ -1108,7 +970,7 @@ mod tests {
             every: 1,
         };
         let mut env = Bandit::new(4);
-        train(&mut env, &c, &Device::flex(), ck, |_| {}).unwrap();
+        train(&mut env, &c, ck, |_| {}).unwrap();
         let longer = PpoConfig {
             total_timesteps: 4 * 64 * 4,
             ..c.clone()
@@ -1116,7 +978,6 @@ mod tests {
         let resumed = train(
             &mut env,
             &longer,
-            &Device::flex(),
             PpoCheckpointing { resume: true, ..ck },
             |_| {},
         )
@@ -1130,7 +991,6 @@ mod tests {
         let err = train(
             &mut env,
             &other,
-            &Device::flex(),
             PpoCheckpointing { resume: true, ..ck },
             |_| {},
         )
@@ -1146,7 +1006,7 @@ mod tests {
             total_timesteps: 128,
             ..config()
         };
-        let p = train(&mut env, &c, &Device::flex(), Default::default(), |_| {})
+        let p = train(&mut env, &c, Default::default(), |_| {})
             .unwrap()
             .policy;
         let ok = PpoPolicy::from_json(&p.to_json(), "p.json").unwrap();
@@ -1156,19 +1016,5 @@ mod tests {
         let bad = serde_json::to_vec(&v).unwrap();
         assert!(PpoPolicy::from_json(&bad, "p.json").is_err());
         assert!(PpoPolicy::from_json(b"{", "p.json").is_err());
-    }
-
-    #[test]
-    fn orthogonal_columns_are_orthonormal() {
-        let mut rng = ChaCha8Rng::seed_from_u64(3);
-        let (r, c) = (8, 5);
-        let m = orthogonal(r, c, 1.0, &mut rng);
-        for a in 0..c {
-            for b in 0..c {
-                let d: f32 = (0..r).map(|k| m[k * c + a] * m[k * c + b]).sum();
-                let want = if a == b { 1.0 } else { 0.0 };
-                assert!((d - want).abs() < 1e-5, "{a},{b}: {d}");
-            }
-        }
     }
 }
