@@ -170,98 +170,70 @@ impl<const FMA: bool> Tile for PortableTile<FMA> {
     }
 }
 
-/// The AVX2 + FMA tile, 6 × 16, in intrinsics: twelve accumulators stay in registers (the
-/// array version of this shape spilled them), enough independent FMAs to hide their latency.
-#[cfg(target_arch = "x86_64")]
-struct Avx2Tile;
+/// A SIMD tile of 6 rows × two registers of `$lanes` floats, in intrinsics: twelve accumulators
+/// stay in registers (the array version of this shape spilled them), enough independent FMAs to
+/// hide their latency. Only reached from a `forward_batch_*` compiled for the instructions.
+macro_rules! simd_tile {
+    ($(#[$doc:meta])* $name:ident, $lanes:literal, $load:ident, $store:ident, $set1:ident,
+     $fma:ident, $max:ident, $zero:ident) => {
+        $(#[$doc])*
+        #[cfg(target_arch = "x86_64")]
+        struct $name;
 
-#[cfg(target_arch = "x86_64")]
-impl Tile for Avx2Tile {
-    const ROWS: usize = 6;
-    const COLS: usize = 16;
+        #[cfg(target_arch = "x86_64")]
+        impl Tile for $name {
+            const ROWS: usize = 6;
+            const COLS: usize = 2 * $lanes;
 
-    #[inline(always)]
-    fn run(dense: &Dense, a: &[f32], r0: usize, j0: usize, out: &mut [f32], relu: bool) {
-        use std::arch::x86_64::*;
-        const R: usize = 6;
-        let (k, n) = (dense.inputs, dense.outputs);
-        assert!(a.len() >= (r0 + R) * k && out.len() >= (r0 + R - 1) * n + j0 + 16);
-        assert!(dense.weight.len() >= k * n && j0 + 16 <= n && dense.bias.len() >= n);
-        // SAFETY: only reached from `forward_batch_avx2` (the CPU has AVX2 and FMA); every
-        // pointer stays inside the slices, as the asserts above check.
-        unsafe {
-            let (w, x, b) = (dense.weight.as_ptr(), a.as_ptr(), dense.bias.as_ptr());
-            let (b0, b1) = (_mm256_loadu_ps(b.add(j0)), _mm256_loadu_ps(b.add(j0 + 8)));
-            let mut acc = [[b0, b1]; R];
-            for kk in 0..k {
-                let w0 = _mm256_loadu_ps(w.add(kk * n + j0));
-                let w1 = _mm256_loadu_ps(w.add(kk * n + j0 + 8));
-                for (r, row) in acc.iter_mut().enumerate() {
-                    let xv = _mm256_broadcast_ss(&*x.add((r0 + r) * k + kk));
-                    row[0] = _mm256_fmadd_ps(xv, w0, row[0]);
-                    row[1] = _mm256_fmadd_ps(xv, w1, row[1]);
+            #[inline(always)]
+            fn run(dense: &Dense, a: &[f32], r0: usize, j0: usize, out: &mut [f32], relu: bool) {
+                use std::arch::x86_64::*;
+                const R: usize = 6;
+                const L: usize = $lanes;
+                let (k, n) = (dense.inputs, dense.outputs);
+                assert!(a.len() >= (r0 + R) * k && out.len() >= (r0 + R - 1) * n + j0 + 2 * L);
+                assert!(dense.weight.len() >= k * n && j0 + 2 * L <= n && dense.bias.len() >= n);
+                // SAFETY: the caller runs on a CPU with these instructions (see the macro's
+                // doc); every pointer stays inside the slices, as the asserts above check.
+                unsafe {
+                    let (w, x, b) = (dense.weight.as_ptr(), a.as_ptr(), dense.bias.as_ptr());
+                    let mut acc = [[$load(b.add(j0)), $load(b.add(j0 + L))]; R];
+                    for kk in 0..k {
+                        let w0 = $load(w.add(kk * n + j0));
+                        let w1 = $load(w.add(kk * n + j0 + L));
+                        for (r, row) in acc.iter_mut().enumerate() {
+                            let xv = $set1(*x.add((r0 + r) * k + kk));
+                            row[0] = $fma(xv, w0, row[0]);
+                            row[1] = $fma(xv, w1, row[1]);
+                        }
+                    }
+                    let zero = $zero();
+                    for (r, row) in acc.iter().enumerate() {
+                        let o = out.as_mut_ptr().add((r0 + r) * n + j0);
+                        let (v0, v1) = if relu {
+                            ($max(row[0], zero), $max(row[1], zero))
+                        } else {
+                            (row[0], row[1])
+                        };
+                        $store(o, v0);
+                        $store(o.add(L), v1);
+                    }
                 }
             }
-            let zero = _mm256_setzero_ps();
-            for (r, row) in acc.iter().enumerate() {
-                let o = out.as_mut_ptr().add((r0 + r) * n + j0);
-                let (v0, v1) = if relu {
-                    (_mm256_max_ps(row[0], zero), _mm256_max_ps(row[1], zero))
-                } else {
-                    (row[0], row[1])
-                };
-                _mm256_storeu_ps(o, v0);
-                _mm256_storeu_ps(o.add(8), v1);
-            }
         }
-    }
+    };
 }
 
-/// The AVX-512 tile, 6 × 32: the AVX2 tile with registers twice as wide.
-#[cfg(target_arch = "x86_64")]
-struct Avx512Tile;
-
-#[cfg(target_arch = "x86_64")]
-impl Tile for Avx512Tile {
-    const ROWS: usize = 6;
-    const COLS: usize = 32;
-
-    #[inline(always)]
-    fn run(dense: &Dense, a: &[f32], r0: usize, j0: usize, out: &mut [f32], relu: bool) {
-        use std::arch::x86_64::*;
-        const R: usize = 6;
-        let (k, n) = (dense.inputs, dense.outputs);
-        assert!(a.len() >= (r0 + R) * k && out.len() >= (r0 + R - 1) * n + j0 + 32);
-        assert!(dense.weight.len() >= k * n && j0 + 32 <= n && dense.bias.len() >= n);
-        // SAFETY: only reached from `forward_batch_avx512` (the CPU has AVX-512F); every
-        // pointer stays inside the slices, as the asserts above check.
-        unsafe {
-            let (w, x, b) = (dense.weight.as_ptr(), a.as_ptr(), dense.bias.as_ptr());
-            let (b0, b1) = (_mm512_loadu_ps(b.add(j0)), _mm512_loadu_ps(b.add(j0 + 16)));
-            let mut acc = [[b0, b1]; R];
-            for kk in 0..k {
-                let w0 = _mm512_loadu_ps(w.add(kk * n + j0));
-                let w1 = _mm512_loadu_ps(w.add(kk * n + j0 + 16));
-                for (r, row) in acc.iter_mut().enumerate() {
-                    let xv = _mm512_set1_ps(*x.add((r0 + r) * k + kk));
-                    row[0] = _mm512_fmadd_ps(xv, w0, row[0]);
-                    row[1] = _mm512_fmadd_ps(xv, w1, row[1]);
-                }
-            }
-            let zero = _mm512_setzero_ps();
-            for (r, row) in acc.iter().enumerate() {
-                let o = out.as_mut_ptr().add((r0 + r) * n + j0);
-                let (v0, v1) = if relu {
-                    (_mm512_max_ps(row[0], zero), _mm512_max_ps(row[1], zero))
-                } else {
-                    (row[0], row[1])
-                };
-                _mm512_storeu_ps(o, v0);
-                _mm512_storeu_ps(o.add(16), v1);
-            }
-        }
-    }
-}
+simd_tile!(
+    /// The AVX2 + FMA tile, 6 × 16.
+    Avx2Tile, 8, _mm256_loadu_ps, _mm256_storeu_ps, _mm256_set1_ps, _mm256_fmadd_ps,
+    _mm256_max_ps, _mm256_setzero_ps
+);
+simd_tile!(
+    /// The AVX-512 tile, 6 × 32.
+    Avx512Tile, 16, _mm512_loadu_ps, _mm512_storeu_ps, _mm512_set1_ps, _mm512_fmadd_ps,
+    _mm512_max_ps, _mm512_setzero_ps
+);
 
 /// `out[r] = act(a[r] · W + b)` for `rows` rows of `a` (row stride `dense.inputs`), written with
 /// row stride `dense.outputs`: full tiles through `T`, the rest as dot products. `FMA` selects
