@@ -133,6 +133,10 @@ pub struct TrainConfig {
     /// Weigh each output's error by these factors (overrides `range_weighted_loss`).
     #[serde(default)]
     pub output_weights: Option<Vec<f32>>,
+    /// Decay the learning rate along a half cosine, minibatch by minibatch, from
+    /// `learning_rate` to 0 at the end of `max_epochs` (off: constant).
+    #[serde(default)]
+    pub cosine_lr: bool,
 }
 
 impl Default for TrainConfig {
@@ -151,6 +155,7 @@ impl Default for TrainConfig {
             seed: 0,
             range_weighted_loss: false,
             output_weights: None,
+            cosine_lr: false,
         }
     }
 }
@@ -374,7 +379,14 @@ pub fn train(
             }
             loss_sum += value;
             let grads = GradientsParams::from_grads(loss.backward(), &net);
-            net = optim.step(config.learning_rate, net, grads);
+            let lr = if config.cosine_lr {
+                let done = ((epoch - 1) * batches + bi) as f64;
+                let total = (config.max_epochs * batches) as f64;
+                0.5 * config.learning_rate * (1.0 + (std::f64::consts::PI * done / total).cos())
+            } else {
+                config.learning_rate
+            };
+            net = optim.step(lr, net, grads);
             if bi % 64 == 0 || bi + 1 == batches {
                 on_progress(Progress::Batch(
                     epoch,
@@ -534,6 +546,38 @@ mod tests {
         assert!((out[0] - 0.4).abs() < 0.15, "{out:?}");
         t.model.forward(&x, 1, &mut out);
         assert!((out[0] + 0.4).abs() < 0.15, "{out:?}");
+    }
+
+    /// With the cosine schedule the network still learns, and the steps shrink towards the end:
+    /// the last epoch moves the validation loss far less than the first ones.
+    #[test]
+    fn cosine_schedule_learns_and_settles() {
+        let c = TrainConfig {
+            cosine_lr: true,
+            patience: 100,
+            ..config()
+        };
+        let t = fit(&toy(4000), &c, None, false).unwrap();
+        let losses: Vec<f64> = t.log.iter().map(|e| e.validation_loss).collect();
+        assert!(
+            losses.len() == c.max_epochs && losses[losses.len() - 1] < 0.1,
+            "{losses:?}"
+        );
+        let (first, last) = (losses[0] - losses[1], (losses[10] - losses[11]).abs());
+        assert!(last < 0.1 * first.abs(), "{losses:?}");
+        let constant = fit(
+            &toy(4000),
+            &TrainConfig {
+                patience: 100,
+                ..config()
+            },
+            None,
+            false,
+        );
+        assert_ne!(
+            constant.unwrap().log.last().unwrap().validation_loss,
+            losses[11]
+        );
     }
 
     #[test]

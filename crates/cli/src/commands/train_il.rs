@@ -59,6 +59,9 @@ pub struct Args {
     /// Weigh the steering and acceleration errors by these factors, e.g. `2,1`.
     #[arg(long, value_name = "STEER,ACCEL", value_delimiter = ',')]
     action_weights: Option<Vec<f32>>,
+    /// Decay the learning rate along a half cosine to 0 at the last epoch (default: constant).
+    #[arg(long)]
+    cosine_lr: bool,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -79,6 +82,7 @@ pub fn run(args: Args) -> Result<()> {
         seed: args.seed,
         range_weighted_loss: args.range_weighted_loss,
         output_weights: args.action_weights.clone(),
+        cosine_lr: args.cosine_lr,
         ..d
     };
     if let Some(w) = &config.output_weights {
