@@ -29,3 +29,58 @@ impl<P: Policy + ?Sized> Policy for Box<P> {
         (**self).observe(obs, rng)
     }
 }
+
+/// A policy whose steering is perturbed, for demonstrations with noise injected (DART,
+/// Laskey et al. 2017): driven by it while the clean expert labels each state (`nearmiss
+/// collect --driver noisy:SD:MODE`), the demonstrations hold the small lateral errors a
+/// learned mode makes, each labelled with the expert's correction.
+///
+/// The error is a bias drawn once per episode plus white noise drawn every step, both normal
+/// with standard deviation `sd` radians. The draws come from a stream of their own, so the
+/// wrapped policy draws what it would unperturbed.
+#[derive(Debug)]
+pub struct SteeringNoise<P> {
+    inner: P,
+    sd: f64,
+    bias: f64,
+    rng: Option<Rng>,
+}
+
+impl<P: Policy> SteeringNoise<P> {
+    /// `inner` with steering errors of standard deviation `sd` (radians).
+    pub fn new(inner: P, sd: f64) -> Self {
+        Self {
+            inner,
+            sd,
+            bias: 0.0,
+            rng: None,
+        }
+    }
+
+    fn normal(&mut self) -> f64 {
+        use rand_distr::{Distribution, StandardNormal};
+        let z: f64 = StandardNormal.sample(self.rng.as_mut().expect("reset first"));
+        self.sd * z
+    }
+}
+
+impl<P: Policy> Policy for SteeringNoise<P> {
+    fn reset(&mut self, rng: &mut Rng) {
+        let mut own = rng.clone();
+        own.set_stream(rng.get_stream() ^ (1 << 40));
+        own.set_word_pos(0);
+        self.rng = Some(own);
+        self.bias = self.normal();
+        self.inner.reset(rng);
+    }
+
+    fn act(&mut self, obs: &Observation, rng: &mut Rng) -> Control {
+        let u = self.inner.act(obs, rng);
+        let e = self.bias + self.normal();
+        Control::new(u.steering + e, u.acceleration)
+    }
+
+    fn observe(&mut self, obs: &Observation, rng: &mut Rng) {
+        self.inner.observe(obs, rng);
+    }
+}

@@ -3,7 +3,7 @@
 
 use crate::expert::{Expert, ExpertContext, ModeSwitcher, SwitchRule};
 use crate::observation::Component;
-use crate::policy::Policy;
+use crate::policy::{Policy, SteeringNoise};
 use crate::route::Route;
 use crate::spec::{ScenarioSpec, SpecError};
 use nearmiss_sim::geometry::Point;
@@ -153,9 +153,19 @@ impl Scenario {
     }
 
     /// The policy called `name`: a mode name (its expert), `random-mode` (a uniformly random
-    /// mode every `decision_steps` steps) or `hand-switch` (the file's hand-written rule).
+    /// mode every `decision_steps` steps), `hand-switch` (the file's hand-written rule) or
+    /// `noisy:SD:MODE` (the mode's expert with steering errors of standard deviation SD
+    /// radians, [`SteeringNoise`]: demonstrations with noise injected).
     pub fn named_policy(&self, name: &str) -> Option<Box<dyn Policy>> {
         let steps = self.spec.decision_steps;
+        if let Some((sd, mode)) = name.strip_prefix("noisy:").and_then(|r| r.split_once(':')) {
+            let sd: f64 = sd
+                .parse()
+                .ok()
+                .filter(|v: &f64| v.is_finite() && *v >= 0.0)?;
+            let i = self.spec.mode_index(mode)?;
+            return Some(Box::new(SteeringNoise::new(self.expert(i), sd)));
+        }
         match name {
             "random-mode" => Some(Box::new(ModeSwitcher::new(
                 self.experts(),
@@ -186,6 +196,7 @@ impl Scenario {
         let mut v: Vec<String> = self.spec.modes.iter().map(|m| m.name.clone()).collect();
         v.push("random-mode".into());
         v.push("hand-switch".into());
+        v.push("noisy:SD:MODE".into());
         v
     }
 
@@ -208,6 +219,42 @@ mod tests {
             assert_eq!(s.name(), name);
             assert!(s.mode_count() >= 2);
         }
+    }
+
+    #[test]
+    fn noisy_policies_perturb_only_the_steering() {
+        use crate::env::{Env, SettingChoice};
+        use crate::episode::run_episodes;
+        use crate::rng::{episode_rng, Stream};
+        let s = Arc::new(Scenario::load("merge").unwrap());
+        for bad in [
+            "noisy:-1:aggressive",
+            "noisy:x:aggressive",
+            "noisy:0.1:nope",
+            "noisy:0.1",
+        ] {
+            assert!(s.named_policy(bad).is_none(), "{bad}");
+        }
+        // No noise: the expert itself.
+        let run = |name: &str| {
+            let make = || s.named_policy(name).unwrap();
+            run_episodes(&s, make, SettingChoice::Mixed, 3, 16).unwrap()
+        };
+        assert_eq!(run("noisy:0:aggressive"), run("aggressive"));
+        // With noise, the same observation gets the expert's acceleration (its own draws are
+        // untouched) and another steering angle.
+        let mut env = Env::new(Arc::clone(&s), SettingChoice::Mixed);
+        let obs = env.reset_episode(3, 0).clone();
+        let act = |name: &str| {
+            let mut p = s.named_policy(name).unwrap();
+            let mut rng = episode_rng(3, "merge", 0, Stream::Policy);
+            p.reset(&mut rng);
+            p.act(&obs, &mut rng)
+        };
+        let (clean, noisy) = (act("aggressive"), act("noisy:0.02:aggressive"));
+        assert_eq!(clean.acceleration, noisy.acceleration);
+        assert_ne!(clean.steering, noisy.steering);
+        assert!((clean.steering - noisy.steering).abs() < 0.2);
     }
 
     #[test]
