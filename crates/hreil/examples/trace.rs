@@ -1,7 +1,8 @@
 //! Traces a policy's episodes next to a shadow expert that sees the same observations (the
 //! labels DAgger would collect): `cargo run --release -p nearmiss-hreil --example trace --
-//! SCENARIO POLICY SHADOW_MODE SEED EPISODES [EPISODE_TO_DUMP]`. Prints one line per episode
-//! and, for the dumped episode, one CSV row per step.
+//! SCENARIO POLICY SHADOW_MODE SEED EPISODES [EPISODE_TO_DUMP|all]`. Prints one line per
+//! episode and, for the dumped episode (or all of them), one CSV row per step: t, the observation, the applied steering
+//! and acceleration, the shadow expert's, and the ego's true x (observed or not).
 use nearmiss_scenarios::episode::run_episode;
 use nearmiss_scenarios::{Env, Policy, Scenario, SettingChoice};
 use std::sync::Arc;
@@ -15,7 +16,9 @@ fn main() {
         .expect("mode");
     let seed: u64 = a[4].parse().unwrap();
     let n: u64 = a[5].parse().unwrap();
-    let dump: Option<u64> = a.get(6).map(|s| s.parse().unwrap());
+    // An episode index, or `all`.
+    let dump_all = a.get(6).is_some_and(|s| s == "all");
+    let dump: Option<u64> = a.get(6).filter(|_| !dump_all).map(|s| s.parse().unwrap());
     let mut env = Env::new(Arc::clone(&scenario), SettingChoice::Mixed);
     for ep in 0..n {
         let mut policy = source.make();
@@ -30,7 +33,7 @@ fn main() {
         let mut rows = Vec::new();
         let s = run_episode(&mut env, &mut *policy, seed, ep, |rec| {
             let label = shadow.act(rec.observation, &mut srng);
-            if dump == Some(ep) {
+            if dump_all || dump == Some(ep) {
                 let v: Vec<String> = rec
                     .observation
                     .values
@@ -38,13 +41,14 @@ fn main() {
                     .map(|x| format!("{x:.2}"))
                     .collect();
                 rows.push(format!(
-                    "{:.1},{},{:.3},{:.2},{:.3},{:.2}",
+                    "{:.1},{},{:.3},{:.2},{:.3},{:.2},{:.3}",
                     rec.observation.t,
                     v.join(","),
                     rec.outcome.info.applied.steering,
                     rec.outcome.info.applied.acceleration,
                     label.steering,
-                    label.acceleration
+                    label.acceleration,
+                    rec.observation.ego.position.x
                 ));
             }
         })
