@@ -6,14 +6,19 @@
 # learned mode drives EPISODES episodes (seed 1 + round) while its expert labels them
 # (`collect --driver`), and the network is retrained on all the data so far (the plain IL
 # baseline stays the paper's: trained once on the expert demonstrations).
-# Usage: [DAGGER_ROUNDS=N] scripts/imitation_study.sh OUT_DIR [EPISODES] [SCENARIO ...]
+# With DART_NOISE=SD, the branched network is also trained on EPISODES more episodes per mode
+# in which the mode's expert drives with steering errors of standard deviation SD radians while
+# the clean expert labels every state (`collect --driver noisy:SD:MODE`, seed 11: noise
+# injection, Laskey et al. 2017), so that the demonstrations show how the expert corrects the
+# small lateral errors a learned mode makes (the plain IL baseline stays the paper's).
+# Usage: [DAGGER_ROUNDS=N] [DART_NOISE=SD] scripts/imitation_study.sh OUT_DIR [EPISODES] [SCENARIO ...]
 set -euo pipefail
 cd "$(dirname "$0")/.."
 out=${1:?usage: imitation_study.sh OUT_DIR [EPISODES] [SCENARIO ...]}
 episodes=${2:-10000}
 shift $(( $# >= 2 ? 2 : 1 ))
 scenarios=${*:-cross-traffic halting-car wrong-direction unprotected-turn merge}
-bin=target/release/nearmiss
+bin=${NEARMISS:-target/release/nearmiss}
 mkdir -p "$out"
 for s in $scenarios; do
   d="$out/$s-$episodes"
@@ -21,8 +26,14 @@ for s in $scenarios; do
   for m in aggressive timid; do
     $bin collect --scenario "$s" --mode "$m" --episodes "$episodes" --seed 1 --out "$d/$m.parquet" --quiet
   done
-  /usr/bin/time -f "%e" -o "$d/coil.seconds" $bin train-il --scenario "$s" --data "$d/aggressive.parquet" --data "$d/timid.parquet" --out "$d/coil" --quiet > "$d/coil.log"
   data=(--data "$d/aggressive.parquet" --data "$d/timid.parquet")
+  if [ -n "${DART_NOISE:-}" ]; then
+    for m in aggressive timid; do
+      $bin collect --scenario "$s" --mode "$m" --driver "noisy:$DART_NOISE:$m" --episodes "$episodes" --seed 11 --out "$d/$m-dart.parquet" --quiet
+      data+=(--data "$d/$m-dart.parquet")
+    done
+  fi
+  /usr/bin/time -f "%e" -o "$d/coil.seconds" $bin train-il --scenario "$s" "${data[@]}" --out "$d/coil" --quiet > "$d/coil.log"
   for r in $(seq 1 "${DAGGER_ROUNDS:-0}"); do
     prev="$d/coil"; [ "$r" -gt 1 ] && prev="$d/coil-dagger$((r - 1))"
     for m in aggressive timid; do
