@@ -4,6 +4,8 @@
 //! Gaussian noise of standard deviation `NOISE` rad (drawn from a stream of its own, so the
 //! expert's own draws are those of the unperturbed run), over the imitation table's episodes
 //! (mixed settings, 1,000 episodes, seed 0 by default), and prints the table's metrics.
+//! `perturb SCENARIO check` runs the scenario check (`nearmiss scenarios check`) of a scenario
+//! file without rebuilding the binary.
 use nearmiss_scenarios::rng::Rng;
 use nearmiss_scenarios::{
     run_episodes, Expert, Metrics, Observation, Policy, Scenario, SettingChoice,

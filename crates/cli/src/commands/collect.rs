@@ -38,7 +38,9 @@ pub struct Args {
     pub setting: SettingArg,
     /// Let this policy drive (e.g. `mode:DIR:timid`, a learned mode) while the --mode expert,
     /// fed the same observations, labels every step with its own action: the data of a DAgger
-    /// iteration. Train on it together with the expert's own demonstrations.
+    /// iteration. `noisy:SD:MODE` (the expert with steering errors of SD radians) gives
+    /// noise-injected demonstrations (DART). Train on it together with the expert's own
+    /// demonstrations.
     #[arg(long, value_name = "POLICY")]
     pub driver: Option<String>,
     /// No progress bar and no summary.

@@ -17,8 +17,9 @@ pub struct Args {
     /// A built-in scenario name or a scenario file.
     #[arg(long)]
     pub scenario: String,
-    /// A mode name (`aggressive`, `timid`, …), `random-mode`, `hand-switch`, `il:DIR` (a plain
-    /// IL network) or `mode:DIR:MODE` (one branch of a branched network).
+    /// A mode name (`aggressive`, `timid`, …), `random-mode`, `hand-switch`, `noisy:SD:MODE`
+    /// (the mode's expert with steering errors of SD radians), `il:DIR` (a plain IL network) or
+    /// `mode:DIR:MODE` (one branch of a branched network).
     #[arg(long)]
     pub policy: String,
     /// Number of episodes.
