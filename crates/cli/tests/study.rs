@@ -146,3 +146,55 @@ fn train_hl_user_errors() {
     ]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// Merge's study adds noise-injected demonstrations (the expert drives with steering errors,
+/// the clean expert labels) to the CoIL network's data, not to the plain IL baseline's.
+#[test]
+fn merge_trains_its_coil_network_on_noise_injected_demonstrations_too() {
+    let out = std::env::temp_dir().join(format!("nearmiss-study-merge-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let o = nearmiss(&[
+        "reproduce",
+        "--quick",
+        "--scenarios",
+        "merge",
+        "--demonstrations",
+        "64",
+        "--timesteps",
+        "2048",
+        "--eval-episodes",
+        "5",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let json = |p: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+    };
+    let data = out.join("merge/data");
+    for mode in ["aggressive", "timid"] {
+        let side = json(&data.join(format!("noisy-{mode}.parquet.json")));
+        assert_eq!(side["driver"], format!("noisy:0.02:{mode}"), "{side}");
+        assert_eq!(side["episodes"], 64, "{side}");
+    }
+    let files = |model: &str| -> Vec<String> {
+        json(&out.join(format!("merge/models/{model}/model.json")))["data"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f["path"].as_str().unwrap().to_string())
+            .collect()
+    };
+    let (coil, il) = (files("coil"), files("il"));
+    assert_eq!(coil.len(), 4, "{coil:?}");
+    assert!(
+        coil.iter().filter(|p| p.contains("noisy-")).count() == 2,
+        "{coil:?}"
+    );
+    assert!(
+        il.len() == 2 && il.iter().all(|p| !p.contains("noisy-")),
+        "{il:?}"
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}

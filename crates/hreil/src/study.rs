@@ -25,6 +25,7 @@ use nearmiss_demos::{collect, CollectConfig, Driver};
 use nearmiss_figures as fig;
 use nearmiss_learn::checkpoint::write_atomically;
 use nearmiss_learn::{LearnError, TrainConfig};
+use nearmiss_scenarios::policy::SteeringNoise;
 use nearmiss_scenarios::{Env, Scenario, SettingChoice, SpecError};
 use nearmiss_sim::{Body, EntityKind};
 use serde::{Deserialize, Serialize};
@@ -32,6 +33,10 @@ use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
+
+/// Master-seed offset of the noise-injected demonstrations (apart from the clean ones and from
+/// DAgger's rounds, which use offsets 1, 2, …).
+const NOISE_SEED_OFFSET: u64 = 100;
 
 /// The scenarios of the paper, in its order.
 pub const PAPER_SCENARIOS: [&str; 5] = [
@@ -70,8 +75,17 @@ pub struct StudyConfig {
     pub recorded_episodes: u64,
     /// DAgger rounds after the first CoIL training, per scenario (absent: none). Each round
     /// lets every learned mode drive `demonstrations_per_mode` episodes labelled by its expert
-    /// and retrains the CoIL network on everything so far; Merge needs one (docs/imitation.md).
+    /// and retrains the CoIL network on everything so far. No preset uses it any more: noise
+    /// injection serves Merge better (docs/imitation.md).
+    #[serde(default)]
     pub dagger_rounds: BTreeMap<String, u32>,
+    /// Noise-injected demonstrations (DART), per scenario: the steering error's standard
+    /// deviation, radians (absent: none). Each mode's expert then also drives
+    /// `demonstrations_per_mode` episodes with steering errors while the clean expert labels
+    /// every state, and the CoIL network (not the plain IL baseline) trains on both sets.
+    /// Merge needs it: its lane-keeping labels are otherwise all exactly 0 (docs/imitation.md).
+    #[serde(default)]
+    pub noise_injection: BTreeMap<String, f64>,
     /// PPO timesteps per scenario where they differ from `switcher.ppo.total_timesteps`.
     /// Merge's gain from switching is small next to its collisions, and PPO needs more steps
     /// to find it (docs/hreil.md).
@@ -82,6 +96,11 @@ impl StudyConfig {
     /// DAgger rounds for `scenario`.
     pub fn rounds(&self, scenario: &str) -> u32 {
         self.dagger_rounds.get(scenario).copied().unwrap_or(0)
+    }
+
+    /// The steering noise of `scenario`'s noise-injected demonstrations, if it has any.
+    pub fn injected_noise(&self, scenario: &str) -> Option<f64> {
+        self.noise_injection.get(scenario).copied()
     }
 
     /// The high-level training configuration for `scenario`.
@@ -120,7 +139,8 @@ impl StudyConfig {
             eval_episodes: 100,
             completion_runs: 500,
             recorded_episodes: 40,
-            dagger_rounds: BTreeMap::from([("merge".to_string(), 1)]),
+            dagger_rounds: BTreeMap::new(),
+            noise_injection: BTreeMap::from([("merge".to_string(), 0.02)]),
             switcher_timesteps: BTreeMap::from([("merge".to_string(), 1_000_000)]),
         }
     }
@@ -456,20 +476,48 @@ impl ScenarioRun<'_> {
             .iter()
             .map(|m| data.join(format!("{m}.parquet")))
             .collect();
-        let last_file = files.last().cloned();
+        let noise = self.config.injected_noise(s.name());
+        let noisy_files: Vec<PathBuf> = match noise {
+            Some(_) => modes
+                .iter()
+                .map(|m| data.join(format!("noisy-{m}.parquet")))
+                .collect(),
+            None => Vec::new(),
+        };
+        let last_file = noisy_files.last().or(files.last()).cloned();
         self.stage(Stage::Collect, last_file.as_deref(), |me| {
+            let n = me.config.demonstrations_per_mode;
+            let k = (files.len() + noisy_files.len()) as f64;
             for (i, f) in files.iter().enumerate() {
-                let cfg = CollectConfig::new(i, me.config.seed, me.config.demonstrations_per_mode);
-                let n = me.config.demonstrations_per_mode.max(1) as f64;
-                let k = files.len() as f64;
+                let cfg = CollectConfig::new(i, me.config.seed, n);
                 collect(&s, &cfg, None, f, &|_| {})?;
                 (me.on_event)(StudyEvent::Progress(
                     (i + 1) as f64 / k,
-                    format!("{} × {} episodes", i + 1, n as u64),
+                    format!("{} × {n} episodes", i + 1),
+                ));
+            }
+            // Noise injection: the expert drives with steering errors, the clean expert labels.
+            for (i, f) in noisy_files.iter().enumerate() {
+                let sd = noise.unwrap_or(0.0);
+                let make = || {
+                    Box::new(SteeringNoise::new(s.expert(i), sd))
+                        as Box<dyn nearmiss_scenarios::Policy>
+                };
+                let driver = Driver {
+                    name: format!("noisy:{sd}:{}", modes[i]),
+                    make: &make,
+                };
+                let cfg = CollectConfig::new(i, me.config.seed.wrapping_add(NOISE_SEED_OFFSET), n);
+                collect(&s, &cfg, Some(&driver), f, &|_| {})?;
+                (me.on_event)(StudyEvent::Progress(
+                    (files.len() + i + 1) as f64 / k,
+                    format!("{} × {n} noise-injected episodes", i + 1),
                 ));
             }
             Ok(())
         })?;
+        // The CoIL network learns from both sets; the plain IL baseline stays the paper's.
+        let coil_files: Vec<PathBuf> = files.iter().chain(&noisy_files).cloned().collect();
         let rounds = self.config.rounds(s.name());
         let models_dir = self.dir.join("models");
         let round_dir = |r: u32| {
@@ -479,10 +527,10 @@ impl ScenarioRun<'_> {
                 models_dir.join(format!("coil-round{r}"))
             }
         };
-        self.train_network(Stage::TrainCoil, &files, &round_dir(0), false)?;
+        self.train_network(Stage::TrainCoil, &coil_files, &round_dir(0), false)?;
         if rounds > 0 {
             self.stage(Stage::Dagger, Some(&coil.join("model.json")), |me| {
-                let mut all = files.clone();
+                let mut all = coil_files.clone();
                 for r in 1..=rounds {
                     let current = round_dir(r - 1);
                     let model = LowLevelModel::load(&current, &s)?;
