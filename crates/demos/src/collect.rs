@@ -28,7 +28,7 @@ use arrow_array::{
     UInt32Array, UInt64Array, UInt8Array,
 };
 use arrow_schema::{DataType, SchemaRef};
-use nearmiss_scenarios::rng::{episode_rng, Stream};
+use nearmiss_scenarios::rng::{episode_rng, Process};
 use nearmiss_scenarios::{run_episode, Env, Expert, Policy, Scenario, Setting, SettingChoice};
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, Encoding, ZstdLevel};
@@ -83,10 +83,6 @@ pub struct Driver<'a> {
     /// Makes a fresh copy (one per worker group).
     pub make: &'a (dyn Fn() -> Box<dyn Policy> + Sync),
 }
-
-/// Master-seed offset of the labelling expert's own generator (its perturbations must not
-/// share the driver's draws).
-const LABEL_SEED: u64 = 0x6C61_6265_6C73_0001;
 
 /// What [`collect`] wrote.
 #[derive(Clone, Debug, PartialEq)]
@@ -256,7 +252,7 @@ fn record_episode<P: Policy + ?Sized>(
 ) -> Result<u32, DemosError> {
     let mut step = 0u32;
     let scenario_name = env.scenario().name().to_string();
-    let mut label_rng = episode_rng(seed ^ LABEL_SEED, &scenario_name, episode, Stream::Policy);
+    let mut label_rng = episode_rng(seed, &scenario_name, episode, Process::Labeller);
     if let Some(l) = labeller.as_deref_mut() {
         l.reset(&mut label_rng);
     }
@@ -600,7 +596,7 @@ mod tests {
         let cols = record_group(&s, &config, None, 3, 4, 0).unwrap();
         let mut env = Env::new(Arc::clone(&s), config.setting);
         let obs = env
-            .reset(episode_rng(5, s.name(), 3, Stream::Environment))
+            .reset(nearmiss_scenarios::rng::EpisodeKey::new(5, s.name(), 3))
             .values
             .clone();
         let first: Vec<f32> = cols.obs.iter().map(|c| c[0]).collect();

@@ -27,7 +27,7 @@ fn main() {
             seed,
             "shadow",
             ep,
-            nearmiss_scenarios::rng::Stream::Policy,
+            nearmiss_scenarios::rng::Process::Policy,
         );
         shadow.reset(&mut srng);
         let mut rows = Vec::new();

@@ -12,7 +12,7 @@ use crate::high_level::{driving_env, HighLevelError, ModeSet};
 use crate::low_level::{LowLevelModel, ModelError};
 use crate::switcher::{SwitcherError, SwitcherModel};
 use nearmiss_learn::ppo::PpoPolicy;
-use nearmiss_scenarios::rng::{episode_rng, Stream};
+use nearmiss_scenarios::rng::{episode_rng, Process};
 use nearmiss_scenarios::{
     Env, EpisodeSummary, Metrics, Policy, Scenario, Setting, SettingChoice, EPISODES_PER_GROUP,
 };
@@ -21,9 +21,6 @@ use rayon::prelude::*;
 use serde::Serialize;
 use std::path::Path;
 use std::sync::Arc;
-
-/// Salt of the random switcher's generator (kept apart from the policies' own draws).
-const RANDOM_SWITCHER_SALT: u64 = 0x7261_6e64_6f6d_5f73;
 
 /// One compared method.
 #[derive(Clone, Debug)]
@@ -333,7 +330,7 @@ fn run_one(
     record: bool,
 ) -> Result<EpisodeOutcome, HighLevelError> {
     let name = env.low_level().scenario().name().to_string();
-    let mut switch_rng = episode_rng(seed ^ RANDOM_SWITCHER_SALT, &name, episode, Stream::Policy);
+    let mut switch_rng = episode_rng(seed, &name, episode, Process::Switcher);
     env.reset_episode(seed, episode);
     let n_modes = env.mode_count();
     let mut counts = vec![0u64; n_modes.max(2)];

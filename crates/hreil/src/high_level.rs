@@ -13,7 +13,7 @@
 
 use crate::low_level::{LowLevelModel, ModelError};
 use nearmiss_learn::ppo::{DiscreteVecEnv, Transition};
-use nearmiss_scenarios::rng::{episode_rng, Rng, Stream};
+use nearmiss_scenarios::rng::{episode_rng, Process, Rng};
 use nearmiss_scenarios::{Env, EnvError, Observation, Policy, Scenario, SettingChoice};
 use rayon::prelude::*;
 use std::path::Path;
@@ -63,7 +63,12 @@ impl LowLevelEnv for Env {
 
     fn reset_episode(&mut self, master_seed: u64, episode: u64) -> Rng {
         Env::reset_episode(self, master_seed, episode);
-        episode_rng(master_seed, self.scenario().name(), episode, Stream::Policy)
+        episode_rng(
+            master_seed,
+            self.scenario().name(),
+            episode,
+            Process::Policy,
+        )
     }
     fn observation(&self) -> &Observation {
         Env::observation(self)
@@ -365,11 +370,12 @@ impl<E: LowLevelEnv, M: Mode<E>> HighLevelVecEnv<E, M> {
         self.slots.is_empty()
     }
 
-    /// Resets every copy: copy `i` starts episode `i` of `master_seed`.
-    pub fn reset(&mut self, master_seed: u64) -> &[f32] {
+    /// Resets every copy: copy `i` starts episode `first_episode + i` of `master_seed` (and
+    /// plays `first_episode + i + N`, … after it).
+    pub fn reset(&mut self, master_seed: u64, first_episode: u64) -> &[f32] {
         self.master_seed = master_seed;
         self.slots.par_iter_mut().enumerate().for_each(|(i, s)| {
-            s.episode = i as u64;
+            s.episode = first_episode + i as u64;
             s.outcome = None;
             s.final_obs = None;
             s.env.reset_episode(master_seed, s.episode);
@@ -480,8 +486,11 @@ impl<E: LowLevelEnv, M: Mode<E>> DiscreteVecEnv for HighLevelVecEnv<E, M> {
     fn action_count(&self) -> usize {
         self.mode_count()
     }
-    fn reset(&mut self, seed: u64) -> &[f32] {
-        HighLevelVecEnv::reset(self, seed)
+    fn reset(&mut self, seed: u64, first_episode: u64) -> &[f32] {
+        HighLevelVecEnv::reset(self, seed, first_episode)
+    }
+    fn next_episode(&self) -> u64 {
+        self.slots.iter().map(|s| s.episode + 1).max().unwrap_or(0)
     }
     fn step(&mut self, actions: &[usize], out: &mut [Transition]) -> Result<&[f32], Self::Error> {
         HighLevelVecEnv::step(self, actions)?;
@@ -588,7 +597,7 @@ mod tests {
                 5,
                 6,
             );
-            let mut all = v.reset(11).to_vec();
+            let mut all = v.reset(11, 0).to_vec();
             for t in 0..200usize {
                 let modes: Vec<usize> = (0..6).map(|i| (i + t / 7) % 2).collect();
                 all.extend_from_slice(v.step(&modes).unwrap());

@@ -9,7 +9,6 @@ pub mod high_level;
 pub mod low_level;
 pub mod policies;
 pub mod remark;
-pub mod study;
 pub mod switcher;
 
 pub use low_level::{train_low_level, LearnedPolicy, LowLevelModel, ModelCard, ModelError};

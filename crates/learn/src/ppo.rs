@@ -52,8 +52,12 @@ pub trait DiscreteVecEnv {
     fn observation_dim(&self) -> usize;
     /// Number of actions.
     fn action_count(&self) -> usize;
-    /// Resets every environment; returns the observations (`num_envs × observation_dim`).
-    fn reset(&mut self, seed: u64) -> &[f32];
+    /// Resets every environment to fresh episodes of master seed `seed`, numbered from
+    /// `first_episode` on (environment `i` starts episode `first_episode + i`); returns the
+    /// observations (`num_envs × observation_dim`).
+    fn reset(&mut self, seed: u64, first_episode: u64) -> &[f32];
+    /// The lowest episode number no environment has started yet (where a resumed run goes on).
+    fn next_episode(&self) -> u64;
     /// Steps environment `i` with `actions[i]`, writing its transition into `out[i]`; finished
     /// environments reset themselves. Returns the new observations.
     fn step(&mut self, actions: &[usize], out: &mut [Transition]) -> Result<&[f32], Self::Error>;
@@ -474,6 +478,9 @@ struct PpoCheckpoint {
     actions: usize,
     update: usize,
     global_step: u64,
+    /// The environments' next fresh episode: a resumed run continues the count, so it never
+    /// replays an episode it trained on.
+    next_episode: u64,
     normalizer: RunningNormalizer,
     network: ActorCritic,
     optimizer: Adam,
@@ -481,7 +488,8 @@ struct PpoCheckpoint {
 }
 
 /// Version 1 kept burn's weights beside the metadata; version 2 is one JSON file.
-const CHECKPOINT_FORMAT: &str = "nearmiss-ppo-checkpoint-2";
+/// Version 3 added the episode counter.
+const CHECKPOINT_FORMAT: &str = "nearmiss-ppo-checkpoint-3";
 const CHECKPOINT_FILE: &str = "ppo-checkpoint.json";
 
 /// The result of training.
@@ -589,6 +597,7 @@ pub fn train<E: DiscreteVecEnv>(
     let mut log: Vec<UpdateLog> = Vec::new();
     let mut first_update = 1;
     let mut global_step = 0u64;
+    let mut first_episode = 0u64;
     if checkpoints.resume {
         let dir = checkpoints
             .dir
@@ -600,6 +609,7 @@ pub fn train<E: DiscreteVecEnv>(
         log = ck.log;
         first_update = ck.update + 1;
         global_step = ck.global_step;
+        first_episode = ck.next_episode;
     }
     let coefficients = LossCoefficients {
         clip: config.clip_coef as f32,
@@ -609,8 +619,13 @@ pub fn train<E: DiscreteVecEnv>(
     };
     let mut workspaces: [Workspace; 2] = Default::default();
     let mut grad = Vec::new();
-    let mut rng = ChaCha8Rng::seed_from_u64(config.seed ^ 0x5050_4f5f_7365_6564);
-    rng.set_stream(first_update as u64);
+    // Action sampling: its own stream per update (the initialisation drew from stream 0 of
+    // the same seed), so a resumed update samples as an uninterrupted one would.
+    let action_rng = |update: usize| {
+        let mut r = ChaCha8Rng::seed_from_u64(config.seed);
+        r.set_stream((1 << 32) | update as u64);
+        r
+    };
 
     // Rollout storage, step-major: index t·n + i.
     let mut obs_buf = vec![0f32; batch * d];
@@ -623,14 +638,14 @@ pub fn train<E: DiscreteVecEnv>(
     let mut step_actions = vec![0usize; n];
     let mut ep_return = vec![0f64; n];
     let mut ep_length = vec![0u64; n];
-    let env_seed = config.seed.wrapping_add(first_update as u64 - 1);
-    let mut next_obs = env.reset(env_seed).to_vec();
+    let mut next_obs = env.reset(config.seed, first_episode).to_vec();
     let mut next_done = vec![false; n];
     let mut row = vec![0f32; d];
     let (mut step_logits, mut step_values) = (Vec::new(), Vec::new());
 
     for update in first_update..=num_updates {
         let start = Instant::now();
+        let mut rng = action_rng(update);
         let frac = 1.0 - (update - 1) as f64 / num_updates as f64;
         let lr = if config.anneal_lr {
             frac * config.learning_rate
@@ -834,6 +849,7 @@ pub fn train<E: DiscreteVecEnv>(
                     actions: na,
                     update,
                     global_step,
+                    next_episode: env.next_episode(),
                     normalizer: normalizer.clone(),
                     network: net.clone(),
                     optimizer: optim.clone(),
@@ -865,6 +881,7 @@ mod tests {
         n: usize,
         obs: Vec<f32>,
         rng: ChaCha8Rng,
+        episodes: u64,
     }
 
     impl Bandit {
@@ -873,6 +890,7 @@ mod tests {
                 n,
                 obs: vec![0.0; n],
                 rng: ChaCha8Rng::seed_from_u64(0),
+                episodes: 0,
             }
         }
         fn draw(&mut self) {
@@ -897,8 +915,12 @@ mod tests {
         fn action_count(&self) -> usize {
             2
         }
-        fn reset(&mut self, seed: u64) -> &[f32] {
-            self.rng = ChaCha8Rng::seed_from_u64(seed);
+        fn next_episode(&self) -> u64 {
+            self.episodes
+        }
+        fn reset(&mut self, seed: u64, first_episode: u64) -> &[f32] {
+            self.episodes = first_episode + self.n as u64;
+            self.rng = ChaCha8Rng::seed_from_u64(seed ^ first_episode);
             self.draw();
             &self.obs
         }

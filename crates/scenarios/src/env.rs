@@ -7,7 +7,7 @@
 
 use crate::ado::AdoController;
 use crate::observation::{Observation, VehicleObs};
-use crate::rng::{noise, uniform, Rng};
+use crate::rng::{noise, uniform, EpisodeKey, Process, StepStream};
 use crate::scenario::Scenario;
 use crate::spec::{EasyRole, StaticSpec, VehicleKind};
 use nearmiss_sim::geometry::Point;
@@ -111,6 +111,10 @@ pub enum EnvError {
 struct VehicleSlot {
     id: Option<EntityId>,
     controller: AdoController,
+    /// The ado policy's per-step draws.
+    policy_rng: StepStream,
+    /// The observation noise of this vehicle, per step.
+    noise_rng: StepStream,
 }
 
 /// One copy of the low-level environment.
@@ -120,7 +124,6 @@ pub struct Env {
     world: World,
     ego: EntityId,
     vehicles: Vec<VehicleSlot>,
-    rng: Rng,
     setting: Setting,
     steps: u32,
     max_steps: u32,
@@ -144,15 +147,19 @@ impl Env {
                 spec.world.height.get(),
             ),
             ego: EntityId(0),
-            vehicles: spec
-                .vehicles
-                .iter()
-                .map(|v| VehicleSlot {
-                    id: None,
-                    controller: AdoController::new(v.policy.clone(), v.speed.get()),
-                })
-                .collect(),
-            rng: crate::rng::episode_rng(0, "", 0, crate::rng::Stream::Environment),
+            vehicles: {
+                let key = EpisodeKey::new(0, "", 0);
+                spec.vehicles
+                    .iter()
+                    .enumerate()
+                    .map(|(i, v)| VehicleSlot {
+                        id: None,
+                        controller: AdoController::new(v.policy.clone(), v.speed.get()),
+                        policy_rng: key.step_stream(Process::Ado(i)),
+                        noise_rng: key.step_stream(Process::Noise(i)),
+                    })
+                    .collect()
+            },
             setting: Setting::Difficult,
             steps: 0,
             max_steps,
@@ -222,21 +229,16 @@ impl Env {
         self.done
     }
 
-    /// Starts episode `episode` of `master_seed`, with the environment generator derived from
-    /// (master seed, scenario, episode); returns the first observation.
+    /// Starts episode `episode` of `master_seed` (its streams keyed by (master seed, scenario,
+    /// episode)); returns the first observation.
     pub fn reset_episode(&mut self, master_seed: u64, episode: u64) -> &Observation {
-        let rng = crate::rng::episode_rng(
-            master_seed,
-            self.scenario.name(),
-            episode,
-            crate::rng::Stream::Environment,
-        );
-        self.reset(rng)
+        let key = EpisodeKey::new(master_seed, self.scenario.name(), episode);
+        self.reset(key)
     }
 
-    /// Starts an episode with the environment generator `rng` (see
-    /// [`crate::rng::episode_rng`]); returns the first observation.
-    pub fn reset(&mut self, mut rng: Rng) -> &Observation {
+    /// Starts the episode named by `key`: every random process draws from its own stream of
+    /// it (see [`crate::rng`]: common random numbers); returns the first observation.
+    pub fn reset(&mut self, key: EpisodeKey) -> &Observation {
         let scenario = Arc::clone(&self.scenario);
         let spec = &scenario.spec;
         self.setting = match self.choice {
@@ -244,6 +246,7 @@ impl Env {
             SettingChoice::Easy => Setting::Easy,
             SettingChoice::Mixed => {
                 let p = spec.settings.difficult_probability.get();
+                let mut rng = key.stream(Process::Setting);
                 if uniform(&mut rng, crate::spec::Interval::new(0.0, 1.0)) < p {
                     Setting::Difficult
                 } else {
@@ -261,7 +264,8 @@ impl Env {
         }
         let e = &spec.ego;
         let heading = e.heading.get();
-        let shift = Point::from_angle(heading) * uniform(&mut rng, e.start_noise);
+        let shift =
+            Point::from_angle(heading) * uniform(&mut key.stream(Process::EgoStart), e.start_noise);
         self.ego = world.add(
             Entity::car(
                 Point::new(e.start[0].get(), e.start[1].get()) + shift,
@@ -271,7 +275,9 @@ impl Env {
             .with_speed_limits(e.min_speed.get(), e.max_speed.get())
             .with_speed(e.speed.get()),
         );
-        for (slot, v) in self.vehicles.iter_mut().zip(&spec.vehicles) {
+        for (i, (slot, v)) in self.vehicles.iter_mut().zip(&spec.vehicles).enumerate() {
+            slot.policy_rng = key.step_stream(Process::Ado(i));
+            slot.noise_rng = key.step_stream(Process::Noise(i));
             let easy = self.setting == Setting::Easy;
             if easy && v.easy == EasyRole::Absent {
                 slot.id = None;
@@ -285,7 +291,8 @@ impl Env {
             slot.controller = AdoController::new(policy.clone(), v.speed.get());
             let h = v.heading.get();
             let start = Point::new(v.start[0].get(), v.start[1].get())
-                + Point::from_angle(h) * uniform(&mut rng, v.start_noise);
+                + Point::from_angle(h)
+                    * uniform(&mut key.stream(Process::VehicleStart(i)), v.start_noise);
             let mut ent = match v.kind {
                 VehicleKind::Car => Entity::car(start, h),
                 VehicleKind::Truck => {
@@ -306,11 +313,11 @@ impl Env {
             ent = ent
                 .with_speed_limits(v.min_speed.get(), v.max_speed.get())
                 .with_speed(v.speed.get());
-            slot.controller.reset(&mut rng, v.speed.get());
+            slot.controller
+                .reset(&mut key.stream(Process::AdoEpisode(i)), v.speed.get());
             slot.id = Some(world.add(ent));
         }
         self.world = world;
-        self.rng = rng;
         self.steps = 0;
         self.done = false;
         let ado_visible = self.observe();
@@ -359,13 +366,14 @@ impl Env {
         );
         self.world.set_control(self.ego, control);
         let dt = self.world.dt;
+        let step = u64::from(self.steps);
         for slot in &mut self.vehicles {
             if let Some(id) = slot.id {
                 let c = slot.controller.act(
                     self.world.get(id),
                     self.world.get(self.ego),
                     dt,
-                    &mut self.rng,
+                    slot.policy_rng.at(step),
                 );
                 self.world.set_control(id, c);
             }
@@ -426,7 +434,8 @@ impl Env {
         };
         self.obs.ego_progress = scenario.route.project(ego.center()).0;
         let ns = &spec.observation.noise;
-        for (i, slot) in self.vehicles.iter().enumerate() {
+        let step = u64::from(self.steps);
+        for (i, slot) in self.vehicles.iter_mut().enumerate() {
             self.obs.vehicles[i] = slot.id.and_then(|id| {
                 let visible =
                     !spec.observation.occlusion || self.world.is_visible(self.ego, id, None);
@@ -434,7 +443,7 @@ impl Env {
                     return None;
                 }
                 let e = self.world.get(id);
-                let rng = &mut self.rng;
+                let rng = slot.noise_rng.at(step);
                 let position = e.center() + Point::new(noise(rng, ns), noise(rng, ns));
                 let velocity = e.velocity() + Point::new(noise(rng, ns), noise(rng, ns));
                 Some(VehicleObs {

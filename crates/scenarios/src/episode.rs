@@ -3,7 +3,7 @@
 use crate::env::{Env, EnvError, Setting, SettingChoice, StepOutcome};
 use crate::observation::Observation;
 use crate::policy::Policy;
-use crate::rng::{episode_rng, Stream};
+use crate::rng::{episode_rng, Process};
 use crate::scenario::Scenario;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -55,7 +55,7 @@ pub fn run_episode<P: Policy + ?Sized>(
     mut on_step: impl FnMut(StepRecord<'_>),
 ) -> Result<EpisodeSummary, EnvError> {
     env.reset_episode(master_seed, episode);
-    let mut prng = episode_rng(master_seed, env.scenario().name(), episode, Stream::Policy);
+    let mut prng = episode_rng(master_seed, env.scenario().name(), episode, Process::Policy);
     policy.reset(&mut prng);
     let mut reward = 0.0;
     let mut steps = 0;

@@ -18,6 +18,7 @@ pub mod policy;
 pub mod rng;
 pub mod route;
 pub mod scenario;
+pub mod seeds;
 pub mod spec;
 pub mod vec_env;
 

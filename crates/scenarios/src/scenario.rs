@@ -225,7 +225,7 @@ mod tests {
     fn noisy_policies_perturb_only_the_steering() {
         use crate::env::{Env, SettingChoice};
         use crate::episode::run_episodes;
-        use crate::rng::{episode_rng, Stream};
+        use crate::rng::{episode_rng, Process};
         let s = Arc::new(Scenario::load("merge").unwrap());
         for bad in [
             "noisy:-1:aggressive",
@@ -247,7 +247,7 @@ mod tests {
         let obs = env.reset_episode(3, 0).clone();
         let act = |name: &str| {
             let mut p = s.named_policy(name).unwrap();
-            let mut rng = episode_rng(3, "merge", 0, Stream::Policy);
+            let mut rng = episode_rng(3, "merge", 0, Process::Policy);
             p.reset(&mut rng);
             p.act(&obs, &mut rng)
         };

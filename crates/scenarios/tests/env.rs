@@ -1,6 +1,6 @@
 //! The low-level environment: its contract, determinism and termination.
 
-use nearmiss_scenarios::rng::{episode_rng, Stream};
+use nearmiss_scenarios::rng::EpisodeKey;
 use nearmiss_scenarios::{
     run_episode, run_episodes, Env, EnvError, Scenario, Setting, SettingChoice, BUILTIN,
 };
@@ -16,16 +16,10 @@ fn reset_is_reproducible_and_seeds_differ() {
     let s = scenario("cross-traffic");
     let mut a = Env::new(Arc::clone(&s), SettingChoice::Mixed);
     let mut b = Env::new(Arc::clone(&s), SettingChoice::Mixed);
-    let oa = a
-        .reset(episode_rng(1, "cross-traffic", 4, Stream::Environment))
-        .clone();
-    let ob = b
-        .reset(episode_rng(1, "cross-traffic", 4, Stream::Environment))
-        .clone();
+    let oa = a.reset(EpisodeKey::new(1, "cross-traffic", 4)).clone();
+    let ob = b.reset(EpisodeKey::new(1, "cross-traffic", 4)).clone();
     assert_eq!(oa, ob);
-    let oc = b
-        .reset(episode_rng(1, "cross-traffic", 5, Stream::Environment))
-        .clone();
+    let oc = b.reset(EpisodeKey::new(1, "cross-traffic", 5)).clone();
     assert_ne!(oa.values, oc.values);
     assert_eq!(oa.values.len(), s.layout.len());
 }
@@ -35,7 +29,7 @@ fn nan_actions_are_errors_and_actions_are_clipped() {
     let s = scenario("halting-car");
     let mut env = Env::new(Arc::clone(&s), SettingChoice::Easy);
     assert_eq!(env.step(Control::new(0.0, 0.0)), Err(EnvError::EpisodeOver));
-    env.reset(episode_rng(0, "halting-car", 0, Stream::Environment));
+    env.reset(EpisodeKey::new(0, "halting-car", 0));
     assert!(matches!(
         env.step(Control::new(0.0, f64::NAN)),
         Err(EnvError::NanAction { .. })
@@ -91,7 +85,7 @@ fn info_and_rewards_follow_the_file() {
 fn horizon_truncates() {
     let s = scenario("halting-car");
     let mut env = Env::new(Arc::clone(&s), SettingChoice::Easy);
-    env.reset(episode_rng(0, "halting-car", 0, Stream::Environment));
+    env.reset(EpisodeKey::new(0, "halting-car", 0));
     let mut steps = 0;
     loop {
         // Brake to a stop and stay: never arrives.

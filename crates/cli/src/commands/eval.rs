@@ -6,12 +6,21 @@ use crate::user_bail;
 use anyhow::Result;
 use nearmiss_hreil::evaluation::{self, EvalConfig, MethodSummary, Models};
 use nearmiss_hreil::switcher::run_paths;
-use std::path::PathBuf;
+use nearmiss_scenarios::seeds::{Purpose, SeedPlan};
+use nearmiss_study::StudyConfig;
+use std::path::{Path, PathBuf};
+
+/// The configuration of the study that `run` (a scenario's directory in it) belongs to.
+fn study_config(run: &Path) -> Option<StudyConfig> {
+    let path = run.parent()?.join("config.json");
+    let bytes = std::fs::read(path).ok()?;
+    serde_json::from_slice(&bytes).ok()
+}
 
 /// Flags of `nearmiss eval`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "A run directory holds models/coil (train-il), models/il (train-il --plain) and models/hreil (train-hl), as `nearmiss reproduce` writes them; --coil/--il/--hreil point elsewhere. Every method drives the same episodes (common random numbers). Writes RUN/eval/results.json unless --out says otherwise.\n\nExamples:\n  nearmiss eval --scenario halting-car --run runs/study/halting-car\n  nearmiss eval --scenario merge --run runs/m --methods hreil,timid --episodes 1000 --seed 7"
+    after_help = "A run directory holds models/coil (train-il), models/il (train-il --plain) and models/hreil (train-hl), as `nearmiss reproduce` writes them; --low-level/--il/--hreil point elsewhere. Every method drives the same episodes (common random numbers).\n\nEpisodes: without --seed, the run's held-out evaluation stream (a study's `evaluation[0]` seed from its config.json; elsewhere the evaluation seed of master seed 0). A --seed that the study trained on (demonstrations, PPO, ...) is refused unless --allow-training-episodes.\n\nOutput: RUN/eval/results.json if it does not exist yet; a study's own results there are kept (the new ones go to RUN/eval/results-seed-S.json) unless --overwrite. --out FILE writes elsewhere.\n\nExamples:\n  nearmiss eval --scenario halting-car --run runs/study/halting-car\n  nearmiss eval --scenario merge --run runs/m --methods hreil,timid --episodes 1000 --seed 7"
 )]
 pub struct Args {
     /// A built-in scenario name or a scenario file.
@@ -20,8 +29,8 @@ pub struct Args {
     /// The run directory.
     #[arg(long)]
     run: Option<PathBuf>,
-    /// The branched CoIL model (default RUN/models/coil).
-    #[arg(long)]
+    /// The low-level model: the branched CoIL network (default RUN/models/coil).
+    #[arg(long = "low-level", alias = "coil")]
     coil: Option<PathBuf>,
     /// The plain IL model (default RUN/models/il).
     #[arg(long)]
@@ -39,12 +48,18 @@ pub struct Args {
         default_value = "hreil,il,aggressive,timid,random"
     )]
     methods: Vec<String>,
-    /// Episodes per method.
-    #[arg(long, default_value_t = 100)]
+    /// Episodes per method (the paper: 100).
+    #[arg(long, default_value_t = 1000)]
     episodes: u64,
-    /// Master seed (the same for every method).
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// The episodes' seed, the same for every method (default: the run's evaluation stream).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Allow a --seed whose episodes the study trained on.
+    #[arg(long)]
+    allow_training_episodes: bool,
+    /// Replace RUN/eval/results.json even if it holds the study's results.
+    #[arg(long)]
+    overwrite: bool,
     /// Which settings to sample.
     #[arg(long, value_enum, default_value = "mixed")]
     setting: SettingArg,
@@ -96,9 +111,26 @@ pub fn run(args: Args) -> Result<()> {
         .map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
     let methods = evaluation::methods(&scenario, &models, &args.methods)
         .map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
+    let study = args.run.as_deref().and_then(study_config);
+    let default_seed = match &study {
+        Some(c) => c.eval_seed(scenario.name()),
+        None => SeedPlan::new(0).seed(Purpose::Evaluation, scenario.name(), 0),
+    };
+    let seed = args.seed.unwrap_or(default_seed);
+    if let (Some(c), false) = (&study, args.allow_training_episodes) {
+        let modes = scenario.mode_count() as u64;
+        if let Some(p) = c
+            .seed_plan()
+            .training_purpose_of(seed, scenario.name(), modes.max(8))
+        {
+            user_bail!(
+                "--seed {seed} is the study's {p} stream: it trained on those episodes. Leave --seed out for its held-out evaluation episodes, or pass --allow-training-episodes"
+            );
+        }
+    }
     let config = EvalConfig {
         episodes: args.episodes,
-        seed: args.seed,
+        seed,
         setting: args.setting.into(),
         decision_steps: None,
         record: 0,
@@ -117,15 +149,20 @@ pub fn run(args: Args) -> Result<()> {
         .collect();
     let doc = serde_json::json!({
         "scenario": scenario.name(),
-        "seed": args.seed,
+        "seed": seed,
         "episodes": args.episodes,
         "methods": summaries,
     });
     let text = serde_json::to_string_pretty(&doc)?;
     let out = args.out.clone().or_else(|| {
-        args.run
-            .as_ref()
-            .map(|r| r.join("eval").join("results.json"))
+        args.run.as_ref().map(|r| {
+            let own = r.join("eval").join("results.json");
+            if own.exists() && !args.overwrite {
+                r.join("eval").join(format!("results-seed-{seed}.json"))
+            } else {
+                own
+            }
+        })
     });
     if let Some(path) = &out {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
@@ -140,7 +177,7 @@ pub fn run(args: Args) -> Result<()> {
             "{} · {} episodes per method · seed {} · {:.1} s",
             scenario.name(),
             args.episodes,
-            args.seed,
+            seed,
             secs
         );
         print!(

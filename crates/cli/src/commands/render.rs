@@ -5,7 +5,7 @@ use crate::commands::run::{load_scenario, SettingArg};
 use crate::output::write_atomically;
 use crate::user_bail;
 use anyhow::Result;
-use nearmiss_scenarios::rng::{episode_rng, Stream};
+use nearmiss_scenarios::rng::{episode_rng, EpisodeKey, Process};
 use nearmiss_scenarios::{Env, SettingChoice};
 use nearmiss_sim::render::{render_png, render_svg, GifRecorder, RenderOptions};
 use nearmiss_sim::{demo, World};
@@ -110,13 +110,8 @@ pub fn run(args: Args) -> Result<()> {
                 );
             };
             let mut env = Env::new(Arc::clone(&scenario), SettingChoice::from(args.setting));
-            env.reset(episode_rng(
-                args.seed,
-                scenario.name(),
-                0,
-                Stream::Environment,
-            ));
-            let mut prng = episode_rng(args.seed, scenario.name(), 0, Stream::Policy);
+            env.reset(EpisodeKey::new(args.seed, scenario.name(), 0));
+            let mut prng = episode_rng(args.seed, scenario.name(), 0, Process::Policy);
             policy.reset(&mut prng);
             frame(env.world())?;
             for _ in 0..args.steps {

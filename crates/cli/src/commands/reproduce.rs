@@ -2,13 +2,17 @@
 
 use crate::user_bail;
 use anyhow::Result;
-use nearmiss_hreil::study::{run_study, StudyConfig, StudyEvent, PAPER_SCENARIOS};
+use nearmiss_study::claims::Verdict;
+use nearmiss_study::many::{run_seeds, seed_dir};
+use nearmiss_study::pipeline::{stage_count, StudyOutcome};
+use nearmiss_study::report::{mode_checks, verdict_mark};
+use nearmiss_study::{run_study, StudyConfig, StudyEvent, PAPER_SCENARIOS};
 use std::path::PathBuf;
 
 /// Flags of `nearmiss reproduce`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "For every scenario: collect demonstrations of each mode → train the branched CoIL network and the plain IL baseline → train the H-ReIL switcher with PPO → evaluate hreil, il, aggressive, timid and random on the same episodes → draw the figures. Writes OUT/report.md, OUT/results.json, OUT/config.json and one directory per scenario (data/, models/, eval/, figures/).\n\nPresets: --quick (the default; 2,000 demonstrations per mode, short training: minutes) and --full (the paper's 80,000 demonstrations per mode).\n\nExamples:\n  nearmiss reproduce --quick --out runs/quick\n  nearmiss reproduce --full --out runs/full --seed 3\n  nearmiss reproduce --quick --scenarios halting-car,merge --out runs/two\n  nearmiss reproduce --full --out runs/full --resume     # continue an interrupted study"
+    after_help = "For every scenario: collect demonstrations of each mode → train the branched CoIL network and the plain IL baseline → train the H-ReIL switcher with PPO → evaluate hreil, il, aggressive, timid and random on the same episodes → draw the figures. Writes OUT/report.md, OUT/results.json, OUT/config.json and one directory per scenario (data/, models/, eval/, figures/).\n\nPresets: --quick (the default: minutes) and --full (the paper's 80,000 demonstrations per mode). Every purpose (demonstrations per mode, training, PPO, evaluation, ...) draws its episodes from a seed derived by hashing (master seed, purpose, scenario, index); config.json lists them. Claims are judged on paired statistics over the same 1,000 held-out episodes (report.md says how).\n\nWith --seeds K (or a list such as --seeds 3,17,40) the study runs at each master seed into OUT/seed-S/ and OUT/summary.md says per scenario and claim at how many seeds it holds, with every metric's mean and 95 % interval across seeds.\n\nExamples:\n  nearmiss reproduce --quick --out runs/quick\n  nearmiss reproduce --full --out runs/full --seed 3\n  nearmiss reproduce --quick --scenarios halting-car,merge --out runs/two\n  nearmiss reproduce --full --out runs/full --resume     # continue an interrupted study\n  nearmiss reproduce --quick --seeds 5 --out runs/five    # master seeds 0..4"
 )]
 pub struct Args {
     /// The quick preset (default).
@@ -21,8 +25,11 @@ pub struct Args {
     #[arg(long, default_value = "runs/reproduce")]
     out: PathBuf,
     /// Master seed.
-    #[arg(long, default_value_t = 0)]
+    #[arg(long, default_value_t = 0, conflicts_with = "seeds")]
     seed: u64,
+    /// Run the study at many master seeds: a count K (seeds 0..K-1) or a comma-separated list.
+    #[arg(long)]
+    seeds: Option<String>,
     /// Scenarios, comma-separated (built-in names or files; default: the paper's five).
     #[arg(long, value_delimiter = ',')]
     scenarios: Option<Vec<String>>,
@@ -72,19 +79,48 @@ pub fn run(args: Args) -> Result<()> {
     {
         user_bail!("--demonstrations must be ≥ 64 and --timesteps, --eval-episodes ≥ 1");
     }
-    let stages: usize = config.scenarios.iter().map(|s| config.stage_count(s)).sum();
+    let unknown: Vec<&String> = config
+        .scenarios
+        .iter()
+        .filter(|s| !PAPER_SCENARIOS.contains(&s.as_str()) && !std::path::Path::new(s).exists())
+        .collect();
+    if !unknown.is_empty() {
+        user_bail!(
+            "unknown scenarios {unknown:?}; built-in: {}",
+            PAPER_SCENARIOS.join(", ")
+        );
+    }
+    let seeds = match &args.seeds {
+        Some(text) => Some(parse_seeds(text)?),
+        None => None,
+    };
+    let runs = seeds.as_ref().map_or(1, Vec::len);
+    let stages: usize = config
+        .scenarios
+        .iter()
+        .map(|s| stage_count(&config, s))
+        .sum();
     let bar = crate::progress::bar(
-        stages as u64,
+        (stages * runs) as u64,
         "[{bar:25}] {pos}/{len} stages · {msg} · {elapsed}",
         args.quiet,
     );
     let quiet = args.quiet;
     let mut current = String::new();
-    let mut on_event = |e: StudyEvent| match e {
+    let mut on_event = |run: usize, e: StudyEvent| match e {
         StudyEvent::Start {
             scenario, stage, ..
         } => {
-            current = format!("{scenario} · {}", stage.name());
+            current = match &seeds {
+                Some(s) => format!(
+                    "seed {} ({}/{}) · {scenario} · {}",
+                    s[run],
+                    run + 1,
+                    s.len(),
+                    stage.name()
+                ),
+                None => format!("{scenario} · {}", stage.name()),
+            };
             bar.set_message(current.clone());
         }
         StudyEvent::Progress(f, msg) => {
@@ -109,45 +145,126 @@ pub fn run(args: Args) -> Result<()> {
             }
         }
     };
-    let unknown: Vec<&String> = config
-        .scenarios
-        .iter()
-        .filter(|s| !PAPER_SCENARIOS.contains(&s.as_str()) && !std::path::Path::new(s).exists())
-        .collect();
-    if !unknown.is_empty() {
-        user_bail!(
-            "unknown scenarios {unknown:?}; built-in: {}",
-            PAPER_SCENARIOS.join(", ")
+    let user =
+        |e: nearmiss_study::StudyError| anyhow::Error::new(crate::error::UserError(e.to_string()));
+    if let Some(seeds) = &seeds {
+        let done = run_seeds(&args.out, &config, seeds, args.resume, &mut on_event).map_err(user);
+        bar.finish_and_clear();
+        let (summary, seconds) = done?;
+        println!(
+            "{} preset · {} seeds · {} scenarios · {:.1} s",
+            config.preset,
+            seeds.len(),
+            config.scenarios.len(),
+            seconds
         );
+        for s in &summary.scenarios {
+            let line: Vec<String> = s
+                .claims
+                .iter()
+                .map(|c| format!("{} {}/{}", c.id, c.counts.holds, seeds.len()))
+                .collect();
+            println!("  {:17} holds: {}", s.name, line.join(", "));
+        }
+        for &seed in seeds {
+            println!(
+                "  wrote {}",
+                seed_dir(&args.out, seed).join("report.md").display()
+            );
+        }
+        println!("  wrote {}", args.out.join("summary.md").display());
+        println!("  wrote {}", args.out.join("summary.json").display());
+        return Ok(());
     }
-    let outcome = run_study(&args.out, &config, args.resume, &mut on_event)
-        .map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())));
+    let outcome = run_study(&args.out, &config, args.resume, &mut |e| on_event(0, e)).map_err(user);
     bar.finish_and_clear();
     let outcome = outcome?;
+    print_outcome(&config, &outcome);
+    println!("  wrote {}", args.out.join("report.md").display());
+    println!("  wrote {}", args.out.join("results.json").display());
+    Ok(())
+}
+
+fn print_outcome(config: &StudyConfig, outcome: &StudyOutcome) {
     println!(
-        "{} preset · {} scenarios · {:.1} s",
+        "{} preset · seed {} · {} scenarios · {:.1} s",
         config.preset,
+        config.seed,
         outcome.scenarios.len(),
         outcome.seconds
     );
     for s in &outcome.scenarios {
-        let held = s.claims.iter().filter(|c| c.holds).count();
-        let line: Vec<String> = s
-            .results
+        let held = s
+            .claims
             .iter()
-            .map(|r| format!("{} {:.2}", r.name, r.metrics.reward_mean))
+            .filter(|c| c.verdict == Verdict::Holds)
+            .count();
+        let untestable = s
+            .claims
+            .iter()
+            .filter(|c| c.verdict == Verdict::NotTestable)
+            .count();
+        let modes: Vec<String> = mode_checks(s)
+            .iter()
+            .map(|c| {
+                format!(
+                    "{} {:+.1} pp{}",
+                    c.mode,
+                    c.collision_delta_pp,
+                    if c.within_bounds { "" } else { " (outside)" }
+                )
+            })
             .collect();
         println!(
-            "  {:17} claims {held}/{} · reward: {}",
+            "  {:17} claims: {held}/{} hold, {untestable} not testable · learned vs expert collisions: {}",
             s.name,
             s.claims.len(),
-            line.join(", ")
+            modes.join(", ")
         );
-        for c in s.claims.iter().filter(|c| !c.holds) {
-            println!("    ✗ {} ({})", c.claim, c.detail);
+        for c in s
+            .claims
+            .iter()
+            .filter(|c| !matches!(c.verdict, Verdict::Holds))
+        {
+            println!(
+                "    {} {} ({}; {})",
+                verdict_mark(c.verdict),
+                c.claim,
+                c.detail,
+                claim_numbers(c)
+            );
         }
     }
-    println!("  wrote {}", args.out.join("report.md").display());
-    println!("  wrote {}", args.out.join("results.json").display());
-    Ok(())
+}
+
+/// `K` (seeds 0..K-1) or a comma-separated list of distinct seeds.
+fn parse_seeds(text: &str) -> Result<Vec<u64>> {
+    let text = text.trim();
+    let seeds: Vec<u64> = if text.contains(',') {
+        text.split(',')
+            .map(|t| t.trim().parse::<u64>())
+            .collect::<Result<_, _>>()
+            .map_err(|_| {
+                crate::error::UserError(format!(
+                    "--seeds {text:?}: expected a count K or a comma-separated list of seeds"
+                ))
+            })?
+    } else {
+        let k: u64 = text.parse().map_err(|_| {
+            crate::error::UserError(format!(
+                "--seeds {text:?}: expected a count K or a comma-separated list of seeds"
+            ))
+        })?;
+        if k == 0 || k > 1000 {
+            user_bail!("--seeds K needs 1 ≤ K ≤ 1000");
+        }
+        (0..k).collect()
+    };
+    let mut sorted = seeds.clone();
+    sorted.sort_unstable();
+    sorted.dedup();
+    if sorted.len() != seeds.len() || seeds.is_empty() {
+        user_bail!("--seeds {text:?}: the seeds must be distinct");
+    }
+    Ok(seeds)
 }

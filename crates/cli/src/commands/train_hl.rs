@@ -27,7 +27,8 @@ pub struct Args {
     /// High-level environment steps to train for.
     #[arg(long, default_value_t = 200_000)]
     timesteps: u64,
-    /// Seed of initialisation, action sampling, minibatches and environments.
+    /// Master seed: PPO's environments, initialisation, action sampling and minibatches draw
+    /// from its `ppo` stream of the seed plan (never the episodes `eval` uses by default).
     #[arg(long, default_value_t = 1)]
     seed: u64,
     /// Parallel environments.
@@ -91,7 +92,11 @@ pub fn run(args: Args) -> Result<()> {
     };
     let p = &mut config.ppo;
     p.total_timesteps = args.timesteps;
-    p.seed = args.seed;
+    p.seed = nearmiss_scenarios::seeds::SeedPlan::new(args.seed).seed(
+        nearmiss_scenarios::seeds::Purpose::Ppo,
+        scenario.name(),
+        0,
+    );
     p.num_steps = args.num_steps;
     p.learning_rate = args.learning_rate;
     p.ent_coef = args.ent_coef;

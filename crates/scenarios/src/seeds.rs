@@ -1,0 +1,171 @@
+//! The seed plan: one master seed per run, and for every purpose (demonstrations of a mode,
+//! noise-injected or DAgger data, a network's initialisation and shuffling, PPO, evaluation,
+//! …) a seed derived by hashing (master seed, purpose, scenario, index) — never by adding
+//! offsets — so that no two purposes share episodes and no purpose reaches another's by
+//! counting up. An episode is then episode `k` of its purpose's seed (see [`crate::rng`]).
+
+use crate::rng::{fnv1a64, hash_words};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// What a stream of randomness is for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Purpose {
+    /// Expert demonstrations of mode `index`.
+    Demonstrations,
+    /// Noise-injected demonstrations (DART) of mode `index`.
+    NoisyDemonstrations,
+    /// DAgger data: index = round · 2^16 + mode.
+    Dagger,
+    /// The branched CoIL network's initialisation, shuffling and validation split.
+    CoilTraining,
+    /// The plain IL network's.
+    IlTraining,
+    /// PPO: its environments' episodes, initialisation and action sampling.
+    Ppo,
+    /// The held-out evaluation episodes.
+    Evaluation,
+    /// The completion-rate curve's runs.
+    Completion,
+}
+
+impl Purpose {
+    /// Every purpose, in a fixed order.
+    pub const ALL: [Purpose; 8] = [
+        Purpose::Demonstrations,
+        Purpose::NoisyDemonstrations,
+        Purpose::Dagger,
+        Purpose::CoilTraining,
+        Purpose::IlTraining,
+        Purpose::Ppo,
+        Purpose::Evaluation,
+        Purpose::Completion,
+    ];
+
+    /// Its name (as in a run's configuration).
+    pub fn name(self) -> &'static str {
+        match self {
+            Purpose::Demonstrations => "demonstrations",
+            Purpose::NoisyDemonstrations => "noisy-demonstrations",
+            Purpose::Dagger => "dagger",
+            Purpose::CoilTraining => "coil-training",
+            Purpose::IlTraining => "il-training",
+            Purpose::Ppo => "ppo",
+            Purpose::Evaluation => "evaluation",
+            Purpose::Completion => "completion",
+        }
+    }
+
+    /// Whether episodes of this purpose are trained on (the evaluation must not meet them).
+    pub fn trains(self) -> bool {
+        !matches!(self, Purpose::Evaluation | Purpose::Completion)
+    }
+}
+
+/// The DAgger index of `mode` in round `round`.
+pub fn dagger_index(round: u32, mode: usize) -> u64 {
+    (u64::from(round) << 16) | mode as u64
+}
+
+/// A run's seeds, all derived from its master seed.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SeedPlan {
+    /// The master seed.
+    pub master: u64,
+}
+
+impl SeedPlan {
+    /// The plan of master seed `master`.
+    pub fn new(master: u64) -> Self {
+        Self { master }
+    }
+
+    /// The seed of (`purpose`, `scenario`, `index`).
+    pub fn seed(&self, purpose: Purpose, scenario: &str, index: u64) -> u64 {
+        hash_words(&[
+            self.master,
+            fnv1a64(purpose.name().as_bytes()),
+            fnv1a64(scenario.as_bytes()),
+            index,
+        ])
+    }
+
+    /// The seeds a study of `scenario` with `modes` modes and `dagger_rounds` rounds uses,
+    /// named `purpose[index]`, for its configuration file.
+    pub fn table(&self, scenario: &str, modes: usize, dagger_rounds: u32) -> BTreeMap<String, u64> {
+        let mut t = BTreeMap::new();
+        for p in Purpose::ALL {
+            let indices: Vec<u64> = match p {
+                Purpose::Demonstrations | Purpose::NoisyDemonstrations => {
+                    (0..modes as u64).collect()
+                }
+                Purpose::Dagger => (1..=dagger_rounds)
+                    .flat_map(|r| (0..modes).map(move |m| dagger_index(r, m)))
+                    .collect(),
+                _ => vec![0],
+            };
+            for i in indices {
+                t.insert(format!("{}[{i}]", p.name()), self.seed(p, scenario, i));
+            }
+        }
+        t
+    }
+
+    /// Which training purpose, if any, `seed` is of in `scenario` (checking indices below
+    /// `max_index` and DAgger rounds up to 16): for refusing to evaluate on training episodes.
+    pub fn training_purpose_of(&self, seed: u64, scenario: &str, max_index: u64) -> Option<String> {
+        for p in Purpose::ALL.into_iter().filter(|p| p.trains()) {
+            let found = match p {
+                Purpose::Dagger => (1..=16u32)
+                    .flat_map(|r| (0..max_index as usize).map(move |m| dagger_index(r, m)))
+                    .find(|&i| self.seed(p, scenario, i) == seed),
+                _ => (0..max_index).find(|&i| self.seed(p, scenario, i) == seed),
+            };
+            if let Some(i) = found {
+                return Some(format!("{}[{i}]", p.name()));
+            }
+        }
+        None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashSet;
+
+    #[test]
+    fn no_two_purposes_share_a_seed() {
+        let mut seen = HashSet::new();
+        for master in [0u64, 1, 31337, u64::MAX] {
+            let plan = SeedPlan::new(master);
+            for s in ["cross-traffic", "merge"] {
+                for (name, seed) in plan.table(s, 3, 4) {
+                    assert!(seen.insert(seed), "{master} {s} {name} repeats a seed");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn offsets_do_not_reach_another_purpose() {
+        // The old plan's failure: PPO at seed + update reached the evaluation at seed + 1000.
+        let plan = SeedPlan::new(5);
+        let eval = plan.seed(Purpose::Evaluation, "x", 0);
+        let ppo = plan.seed(Purpose::Ppo, "x", 0);
+        for k in 0..10_000u64 {
+            assert_ne!(ppo.wrapping_add(k), eval);
+            assert_ne!(plan.seed(Purpose::Ppo, "x", k), eval);
+        }
+        assert_eq!(plan.training_purpose_of(eval, "x", 8), None);
+        assert_eq!(
+            plan.training_purpose_of(plan.seed(Purpose::Demonstrations, "x", 1), "x", 8),
+            Some("demonstrations[1]".into())
+        );
+        assert_eq!(
+            plan.training_purpose_of(plan.seed(Purpose::Dagger, "x", dagger_index(2, 1)), "x", 8),
+            Some(format!("dagger[{}]", dagger_index(2, 1)))
+        );
+    }
+}

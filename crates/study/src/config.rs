@@ -1,0 +1,205 @@
+//! What decides a study's results: the presets and the seed plan.
+
+use nearmiss_hreil::switcher::SwitcherConfig;
+use nearmiss_learn::TrainConfig;
+use nearmiss_scenarios::seeds::{dagger_index, Purpose, SeedPlan};
+use serde::{Deserialize, Serialize};
+use std::collections::BTreeMap;
+
+/// The scenarios of the paper, in its order.
+pub const PAPER_SCENARIOS: [&str; 5] = [
+    "cross-traffic",
+    "halting-car",
+    "wrong-direction",
+    "unprotected-turn",
+    "merge",
+];
+
+/// The methods compared, in the report's order.
+pub const METHODS: [&str; 5] = ["hreil", "il", "aggressive", "timid", "random"];
+
+/// Everything that decides a study's results.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyConfig {
+    /// `quick` or `full`.
+    pub preset: String,
+    /// Master seed: every purpose's seed is derived from it (see [`StudyConfig::seed_plan`]).
+    pub seed: u64,
+    /// Scenarios (built-in names or files).
+    pub scenarios: Vec<String>,
+    /// Demonstration episodes per mode.
+    pub demonstrations_per_mode: u64,
+    /// The branched CoIL network's training (its seed comes from the seed plan).
+    pub imitation: TrainConfig,
+    /// The plain IL baseline's training (its seed comes from the seed plan).
+    pub plain_imitation: TrainConfig,
+    /// The high-level policy's training (its seed comes from the seed plan).
+    pub switcher: SwitcherConfig,
+    /// Evaluation episodes per method and scenario (the paper: 100).
+    pub eval_episodes: u64,
+    /// Runs per method for Cross Traffic's completion-rate curve (the paper: 500).
+    pub completion_runs: u64,
+    /// Episodes per method recorded for the speed and trajectory figures (the first ones of
+    /// the evaluation).
+    pub recorded_episodes: u64,
+    /// DAgger rounds after the first CoIL training, per scenario (absent: none). Each round
+    /// lets every learned mode drive `demonstrations_per_mode` episodes labelled by its expert
+    /// and retrains the CoIL network on everything so far. No preset uses it: noise injection
+    /// serves better (docs/imitation.md).
+    #[serde(default)]
+    pub dagger_rounds: BTreeMap<String, u32>,
+    /// Noise-injected demonstrations (DART), per scenario: the steering error's standard
+    /// deviation, radians (absent: none). Each mode's expert then also drives
+    /// `demonstrations_per_mode` episodes with steering errors while the clean expert labels
+    /// every state, and the CoIL network (not the plain IL baseline) trains on both sets.
+    #[serde(default)]
+    pub noise_injection: BTreeMap<String, f64>,
+    /// PPO timesteps per scenario where they differ from `switcher.ppo.total_timesteps`.
+    pub switcher_timesteps: BTreeMap<String, u64>,
+    /// The seeds every purpose uses, per scenario (derived from `seed`; written out so that
+    /// a run's configuration says exactly which episodes it trained and evaluated on).
+    #[serde(default)]
+    pub seeds: BTreeMap<String, BTreeMap<String, u64>>,
+}
+
+impl StudyConfig {
+    /// DAgger rounds for `scenario`.
+    pub fn rounds(&self, scenario: &str) -> u32 {
+        self.dagger_rounds.get(scenario).copied().unwrap_or(0)
+    }
+
+    /// The steering noise of `scenario`'s noise-injected demonstrations, if it has any.
+    pub fn injected_noise(&self, scenario: &str) -> Option<f64> {
+        self.noise_injection.get(scenario).copied()
+    }
+
+    /// The seed plan of the master seed.
+    pub fn seed_plan(&self) -> SeedPlan {
+        SeedPlan::new(self.seed)
+    }
+
+    /// The seed of (`purpose`, `scenario`, `index`).
+    pub fn seed_of(&self, purpose: Purpose, scenario: &str, index: u64) -> u64 {
+        self.seed_plan().seed(purpose, scenario, index)
+    }
+
+    /// The seed of mode `mode`'s DAgger data in round `round`.
+    pub fn dagger_seed(&self, scenario: &str, round: u32, mode: usize) -> u64 {
+        self.seed_of(Purpose::Dagger, scenario, dagger_index(round, mode))
+    }
+
+    /// The high-level training configuration for `scenario`, seeded from the plan.
+    pub fn switcher_for(&self, scenario: &str) -> SwitcherConfig {
+        let mut c = self.switcher.clone();
+        if let Some(&t) = self.switcher_timesteps.get(scenario) {
+            c.ppo.total_timesteps = t;
+        }
+        c.ppo.seed = self.seed_of(Purpose::Ppo, scenario, 0);
+        c
+    }
+
+    /// The CoIL training configuration for `scenario` (DAgger round `round`; 0 first).
+    pub fn coil_training(&self, scenario: &str, round: u32) -> TrainConfig {
+        TrainConfig {
+            seed: self.seed_of(Purpose::CoilTraining, scenario, u64::from(round)),
+            ..self.imitation.clone()
+        }
+    }
+
+    /// The plain IL training configuration for `scenario`.
+    pub fn il_training(&self, scenario: &str) -> TrainConfig {
+        TrainConfig {
+            seed: self.seed_of(Purpose::IlTraining, scenario, 0),
+            ..self.plain_imitation.clone()
+        }
+    }
+
+    /// The evaluation episodes' seed for `scenario`.
+    pub fn eval_seed(&self, scenario: &str) -> u64 {
+        self.seed_of(Purpose::Evaluation, scenario, 0)
+    }
+
+    /// Records every scenario's seeds in `seeds` (for `config.json`), given each scenario's
+    /// name and mode count.
+    pub fn record_seeds(&mut self, scenarios: &[(String, usize)]) {
+        let plan = self.seed_plan();
+        self.seeds = scenarios
+            .iter()
+            .map(|(name, modes)| (name.clone(), plan.table(name, *modes, self.rounds(name))))
+            .collect();
+    }
+
+    /// The quick preset: the whole pipeline in minutes, with learned modes that match their
+    /// experts (docs/hreil.md gives the measurements behind each number).
+    pub fn quick(seed: u64) -> Self {
+        let mut switcher = SwitcherConfig::default();
+        switcher.ppo.total_timesteps = 200_000;
+        let imitation = TrainConfig {
+            max_epochs: 20,
+            samples_per_epoch: 200_000,
+            ..TrainConfig::default()
+        };
+        Self {
+            preset: "quick".into(),
+            seed,
+            scenarios: PAPER_SCENARIOS.iter().map(|s| s.to_string()).collect(),
+            demonstrations_per_mode: 2_000,
+            plain_imitation: imitation.clone(),
+            imitation,
+            switcher,
+            eval_episodes: 1_000,
+            completion_runs: 500,
+            recorded_episodes: 40,
+            dagger_rounds: BTreeMap::new(),
+            noise_injection: BTreeMap::from([("merge".to_string(), 0.02)]),
+            switcher_timesteps: BTreeMap::from([("merge".to_string(), 1_000_000)]),
+            seeds: BTreeMap::new(),
+        }
+    }
+
+    /// The full preset: the paper's 80,000 demonstrations per mode.
+    pub fn full(seed: u64) -> Self {
+        let mut c = Self::quick(seed);
+        c.preset = "full".into();
+        c.demonstrations_per_mode = 80_000;
+        c.imitation = TrainConfig::default();
+        c.plain_imitation = TrainConfig::default();
+        c.switcher.ppo.total_timesteps = 1_000_000;
+        c.switcher_timesteps = BTreeMap::from([("merge".to_string(), 2_000_000)]);
+        c
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::collections::HashSet;
+
+    #[test]
+    fn evaluation_never_meets_a_training_seed() {
+        for master in [0u64, 7, 31337] {
+            let mut c = StudyConfig::quick(master);
+            c.dagger_rounds.insert("merge".into(), 2);
+            let named: Vec<(String, usize)> = c.scenarios.iter().map(|s| (s.clone(), 2)).collect();
+            c.record_seeds(&named);
+            let mut all = HashSet::new();
+            for (s, table) in &c.seeds {
+                for (name, &seed) in table {
+                    assert!(all.insert(seed), "{s} {name} shares a seed");
+                }
+                let plan = c.seed_plan();
+                assert_eq!(plan.training_purpose_of(c.eval_seed(s), s, 2), None);
+                assert_eq!(table["evaluation[0]"], c.eval_seed(s));
+                // What the stages use is what the table records.
+                assert_eq!(table["ppo[0]"], c.switcher_for(s).ppo.seed);
+                assert_eq!(table["coil-training[0]"], c.coil_training(s, 0).seed);
+                assert_eq!(table["il-training[0]"], c.il_training(s).seed);
+            }
+            assert_eq!(
+                c.seeds["merge"]["dagger[131073]"],
+                c.dagger_seed("merge", 2, 1)
+            );
+        }
+    }
+}

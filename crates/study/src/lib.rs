@@ -1,0 +1,18 @@
+//! # nearmiss-study
+//!
+//! The paper's study end to end, the only crate that ties data, learning, evaluation and
+//! figures together: the presets and the seed plan ([`config`]), the stages per scenario
+//! ([`pipeline`]), learned modes against their experts ([`modes`]), the paper's claims judged
+//! with paired statistics ([`claims`]), the figures ([`figures`]), the report ([`report`]) and
+//! the study at many master seeds ([`many`]).
+
+pub mod claims;
+pub mod config;
+pub mod figures;
+pub mod many;
+pub mod modes;
+pub mod pipeline;
+pub mod report;
+
+pub use config::{StudyConfig, METHODS, PAPER_SCENARIOS};
+pub use pipeline::{run_study, Stage, StudyError, StudyEvent, StudyOutcome};

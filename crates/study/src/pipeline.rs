@@ -1,0 +1,568 @@
+//! The study's stages for every scenario: collect demonstrations of every mode → train the
+//! branched CoIL network and the plain IL baseline → train the H-ReIL switcher with PPO →
+//! evaluate all methods (and the experts) on the same held-out episodes → draw the figures;
+//! then write `report.md` and `results.json`.
+//!
+//! Output directory:
+//! ```text
+//! OUT/config.json                      the resolved configuration (the seed plan included)
+//! OUT/results.json                     {"scenarios": {name: {method: metrics}}, "experts", "modes", "claims", "seed", "config", "timings"}
+//! OUT/report.md                        tables, claims, figures, configuration, timings
+//! OUT/<scenario>/data/<mode>.parquet   demonstrations (+ .json sidecars)
+//! OUT/<scenario>/models/{coil,il,hreil}
+//! OUT/<scenario>/eval/results.json     that scenario's metrics
+//! OUT/<scenario>/figures/*.png|svg
+//! ```
+//! Every stage writes its outputs atomically; with `resume`, stages whose outputs exist are
+//! kept, so an interrupted study continues where it stopped. Every purpose draws its episodes
+//! from the seed plan (`StudyConfig::seed_of`), so none shares episodes with another.
+
+use crate::claims::{self, Claim};
+use crate::config::{StudyConfig, METHODS};
+use crate::figures::draw_figures;
+use crate::report::{write_report, write_results};
+use nearmiss_demos::{collect, CollectConfig, Driver};
+use nearmiss_hreil::evaluation::{self, EvalConfig, MethodResult, MethodSummary, Models};
+use nearmiss_hreil::low_level::{train_low_level, LowLevelModel, ModelError};
+use nearmiss_hreil::switcher::{run_paths, train_switcher, SwitcherError};
+use nearmiss_learn::checkpoint::write_atomically;
+use nearmiss_learn::LearnError;
+use nearmiss_scenarios::policy::SteeringNoise;
+use nearmiss_scenarios::seeds::Purpose;
+use nearmiss_scenarios::{Scenario, SettingChoice, SpecError};
+use serde::Serialize;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Instant;
+
+/// The stages of one scenario.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Stage {
+    /// Demonstrations of every mode.
+    Collect,
+    /// The branched CoIL network.
+    TrainCoil,
+    /// DAgger rounds for the CoIL network (only where configured).
+    Dagger,
+    /// The plain IL baseline.
+    TrainIl,
+    /// The H-ReIL switcher.
+    TrainHl,
+    /// All methods on the same episodes.
+    Eval,
+    /// The figures.
+    Figures,
+}
+
+impl Stage {
+    /// The stages every scenario goes through, in order (DAgger follows TrainCoil where
+    /// configured).
+    pub const ALL: [Stage; 6] = [
+        Stage::Collect,
+        Stage::TrainCoil,
+        Stage::TrainIl,
+        Stage::TrainHl,
+        Stage::Eval,
+        Stage::Figures,
+    ];
+
+    /// The stage's name as the CLI shows it.
+    pub fn name(self) -> &'static str {
+        match self {
+            Stage::Collect => "collect",
+            Stage::TrainCoil => "train-il (CoIL)",
+            Stage::Dagger => "DAgger (CoIL)",
+            Stage::TrainIl => "train-il (plain IL)",
+            Stage::TrainHl => "train-hl (PPO)",
+            Stage::Eval => "eval",
+            Stage::Figures => "figures",
+        }
+    }
+}
+
+/// What the study reports while it runs.
+#[derive(Clone, Debug)]
+pub enum StudyEvent {
+    /// A stage begins (`index` of `total` over the whole study).
+    Start {
+        /// Scenario.
+        scenario: String,
+        /// Stage.
+        stage: Stage,
+        /// 0-based position over the study.
+        index: usize,
+        /// Stages in the study.
+        total: usize,
+    },
+    /// Progress inside the current stage, in [0, 1], with a short message.
+    Progress(f64, String),
+    /// The stage ended.
+    Done {
+        /// Wall time, seconds.
+        seconds: f64,
+        /// Its outputs existed and were kept (resume).
+        reused: bool,
+    },
+}
+
+/// Why the study stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum StudyError {
+    /// A scenario could not be loaded.
+    #[error(transparent)]
+    Scenario(#[from] SpecError),
+    /// The output directory is in the way.
+    #[error("{0}")]
+    Output(String),
+    /// A file could not be written or read.
+    #[error("{path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// From collection.
+    #[error(transparent)]
+    Demos(#[from] nearmiss_demos::DemosError),
+    /// From the low-level models.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+    /// From the high level.
+    #[error(transparent)]
+    Switcher(#[from] SwitcherError),
+    /// From evaluation.
+    #[error(transparent)]
+    Eval(#[from] evaluation::EvalError),
+    /// From the learners.
+    #[error(transparent)]
+    Learn(#[from] LearnError),
+    /// From a figure.
+    #[error(transparent)]
+    Figure(#[from] nearmiss_figures::FigureError),
+}
+
+pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StudyError + '_ {
+    move |source| StudyError::Io {
+        path: path.display().to_string(),
+        source,
+    }
+}
+
+/// One stage's timing.
+#[derive(Clone, Debug, Serialize)]
+pub struct Timing {
+    /// Scenario.
+    pub scenario: String,
+    /// Stage.
+    pub stage: Stage,
+    /// Wall time, seconds.
+    pub seconds: f64,
+    /// Outputs reused from an earlier run.
+    pub reused: bool,
+}
+
+/// A scenario's outcome.
+#[derive(Clone, Debug)]
+pub struct ScenarioOutcome {
+    /// Scenario name.
+    pub name: String,
+    /// Mode names.
+    pub modes: Vec<String>,
+    /// Every method's evaluation.
+    pub results: Vec<MethodResult>,
+    /// The rule-based experts (one per mode) on the same evaluation episodes.
+    pub experts: Vec<MethodResult>,
+    /// The paper's claims, checked.
+    pub claims: Vec<Claim>,
+    /// Figure files (PNG), relative to the output directory.
+    pub figures: Vec<(String, String)>,
+}
+
+/// The study's outcome.
+#[derive(Clone, Debug)]
+pub struct StudyOutcome {
+    /// Per scenario.
+    pub scenarios: Vec<ScenarioOutcome>,
+    /// Per stage.
+    pub timings: Vec<Timing>,
+    /// Total wall time, seconds.
+    pub seconds: f64,
+}
+
+/// Runs the study into `out`.
+pub fn run_study(
+    out: &Path,
+    config: &StudyConfig,
+    resume: bool,
+    on_event: &mut dyn FnMut(StudyEvent),
+) -> Result<StudyOutcome, StudyError> {
+    let start = Instant::now();
+    let scenarios: Vec<Arc<Scenario>> = config
+        .scenarios
+        .iter()
+        .map(|s| Scenario::load(s).map(Arc::new))
+        .collect::<Result<_, _>>()?;
+    let mut config = config.clone();
+    let named: Vec<(String, usize)> = scenarios
+        .iter()
+        .map(|s| (s.name().to_string(), s.mode_count()))
+        .collect();
+    config.record_seeds(&named);
+    let config = &config;
+    prepare_output(out, config, resume)?;
+    let total = scenarios
+        .iter()
+        .map(|s| stage_count(config, s.name()))
+        .sum();
+    let mut stage_at = 0;
+    let mut timings = Vec::new();
+    let mut outcomes = Vec::new();
+    for scenario in &scenarios {
+        let mut ctx = ScenarioRun {
+            scenario,
+            dir: out.join(scenario.name()),
+            config,
+            resume,
+            results: Vec::new(),
+            experts: Vec::new(),
+            timings: &mut timings,
+            on_event: &mut *on_event,
+            stage_at: &mut stage_at,
+            total,
+        };
+        outcomes.push(ctx.run()?);
+    }
+    let outcome = StudyOutcome {
+        scenarios: outcomes,
+        timings,
+        seconds: start.elapsed().as_secs_f64(),
+    };
+    write_results(out, config, &outcome)?;
+    write_report(out, config, &outcome)?;
+    Ok(outcome)
+}
+
+/// Stages of `scenario` (with DAgger where configured).
+pub fn stage_count(config: &StudyConfig, scenario: &str) -> usize {
+    Stage::ALL.len() + usize::from(config.rounds(scenario) > 0)
+}
+
+fn prepare_output(out: &Path, config: &StudyConfig, resume: bool) -> Result<(), StudyError> {
+    let cfg_path = out.join("config.json");
+    let json = serde_json::to_vec_pretty(config).unwrap_or_default();
+    if cfg_path.exists() {
+        if !resume {
+            return Err(StudyError::Output(format!(
+                "{} already holds a study; pass --resume to continue it or choose another --out",
+                out.display()
+            )));
+        }
+        let old = std::fs::read(&cfg_path).map_err(io(&cfg_path))?;
+        let old: Option<StudyConfig> = serde_json::from_slice(&old).ok();
+        if old.as_ref() != Some(config) {
+            return Err(StudyError::Output(format!(
+                "{} was made with another configuration (preset, seed or scenarios differ); \
+                 --resume needs the same flags",
+                cfg_path.display()
+            )));
+        }
+        return Ok(());
+    }
+    if out.exists() && std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
+        return Err(StudyError::Output(format!(
+            "{} exists and is not empty; choose another --out",
+            out.display()
+        )));
+    }
+    std::fs::create_dir_all(out).map_err(io(out))?;
+    write_atomically(&cfg_path, &json)?;
+    Ok(())
+}
+
+struct ScenarioRun<'a> {
+    scenario: &'a Arc<Scenario>,
+    dir: PathBuf,
+    config: &'a StudyConfig,
+    resume: bool,
+    results: Vec<MethodResult>,
+    experts: Vec<MethodResult>,
+    timings: &'a mut Vec<Timing>,
+    on_event: &'a mut dyn FnMut(StudyEvent),
+    stage_at: &'a mut usize,
+    total: usize,
+}
+
+impl ScenarioRun<'_> {
+    fn stage(
+        &mut self,
+        stage: Stage,
+        done_marker: Option<&Path>,
+        work: impl FnOnce(&mut Self) -> Result<(), StudyError>,
+    ) -> Result<(), StudyError> {
+        (self.on_event)(StudyEvent::Start {
+            scenario: self.scenario.name().into(),
+            stage,
+            index: *self.stage_at,
+            total: self.total,
+        });
+        *self.stage_at += 1;
+        let start = Instant::now();
+        let reused = self.resume && done_marker.is_some_and(Path::exists);
+        if !reused {
+            work(self)?;
+        }
+        let seconds = start.elapsed().as_secs_f64();
+        (self.on_event)(StudyEvent::Done { seconds, reused });
+        self.timings.push(Timing {
+            scenario: self.scenario.name().into(),
+            stage,
+            seconds,
+            reused,
+        });
+        Ok(())
+    }
+
+    /// Trains a low-level network on `files` into `dir` as stage `stage`.
+    fn train_network(
+        &mut self,
+        stage: Stage,
+        files: &[PathBuf],
+        dir: &Path,
+        plain: bool,
+    ) -> Result<(), StudyError> {
+        let s = Arc::clone(self.scenario);
+        let marker = dir.join("model.json");
+        let training = if plain {
+            self.config.il_training(s.name())
+        } else {
+            self.config.coil_training(s.name(), 0)
+        };
+        self.stage(stage, Some(&marker), |me| {
+            let epochs = training.max_epochs as f64;
+            let resume = me.resume && dir.join("checkpoints").join("checkpoint.json").exists();
+            train_low_level(&s, files, dir, plain, &training, resume, |p| {
+                if let nearmiss_learn::Progress::Epoch(e, v) = p {
+                    (me.on_event)(StudyEvent::Progress(
+                        e as f64 / epochs,
+                        format!("epoch {e} · validation L1 {v:.4}"),
+                    ));
+                }
+            })?;
+            Ok(())
+        })
+    }
+
+    fn run(&mut self) -> Result<ScenarioOutcome, StudyError> {
+        let s = Arc::clone(self.scenario);
+        let data = self.dir.join("data");
+        let (coil, il, hreil) = run_paths(&self.dir);
+        std::fs::create_dir_all(&data).map_err(io(&data))?;
+        let modes: Vec<String> = s.spec.mode_names().into_iter().map(String::from).collect();
+        let files: Vec<PathBuf> = modes
+            .iter()
+            .map(|m| data.join(format!("{m}.parquet")))
+            .collect();
+        let noise = self.config.injected_noise(s.name());
+        let noisy_files: Vec<PathBuf> = match noise {
+            Some(_) => modes
+                .iter()
+                .map(|m| data.join(format!("noisy-{m}.parquet")))
+                .collect(),
+            None => Vec::new(),
+        };
+        let last_file = noisy_files.last().or(files.last()).cloned();
+        self.stage(Stage::Collect, last_file.as_deref(), |me| {
+            let n = me.config.demonstrations_per_mode;
+            let k = (files.len() + noisy_files.len()) as f64;
+            for (i, f) in files.iter().enumerate() {
+                let seed = me
+                    .config
+                    .seed_of(Purpose::Demonstrations, s.name(), i as u64);
+                let cfg = CollectConfig::new(i, seed, n);
+                collect(&s, &cfg, None, f, &|_| {})?;
+                (me.on_event)(StudyEvent::Progress(
+                    (i + 1) as f64 / k,
+                    format!("{} × {n} episodes", i + 1),
+                ));
+            }
+            // Noise injection: the expert drives with steering errors, the clean expert labels.
+            for (i, f) in noisy_files.iter().enumerate() {
+                let sd = noise.unwrap_or(0.0);
+                let make = || {
+                    Box::new(SteeringNoise::new(s.expert(i), sd))
+                        as Box<dyn nearmiss_scenarios::Policy>
+                };
+                let driver = Driver {
+                    name: format!("noisy:{sd}:{}", modes[i]),
+                    make: &make,
+                };
+                let seed = me
+                    .config
+                    .seed_of(Purpose::NoisyDemonstrations, s.name(), i as u64);
+                let cfg = CollectConfig::new(i, seed, n);
+                collect(&s, &cfg, Some(&driver), f, &|_| {})?;
+                (me.on_event)(StudyEvent::Progress(
+                    (files.len() + i + 1) as f64 / k,
+                    format!("{} × {n} noise-injected episodes", i + 1),
+                ));
+            }
+            Ok(())
+        })?;
+        // The CoIL network learns from both sets; the plain IL baseline stays the paper's.
+        let coil_files: Vec<PathBuf> = files.iter().chain(&noisy_files).cloned().collect();
+        let rounds = self.config.rounds(s.name());
+        let models_dir = self.dir.join("models");
+        let round_dir = |r: u32| {
+            if r == rounds {
+                coil.clone()
+            } else {
+                models_dir.join(format!("coil-round{r}"))
+            }
+        };
+        self.train_network(Stage::TrainCoil, &coil_files, &round_dir(0), false)?;
+        if rounds > 0 {
+            self.stage(Stage::Dagger, Some(&coil.join("model.json")), |me| {
+                let mut all = coil_files.clone();
+                for r in 1..=rounds {
+                    let current = round_dir(r - 1);
+                    let model = LowLevelModel::load(&current, &s)?;
+                    for (i, mode) in modes.iter().enumerate() {
+                        let make = || {
+                            Box::new(model.branch_policy(i)) as Box<dyn nearmiss_scenarios::Policy>
+                        };
+                        let driver = Driver {
+                            name: format!("mode:{}:{mode}", current.display()),
+                            make: &make,
+                        };
+                        let f = data.join(format!("dagger{r}-{mode}.parquet"));
+                        let cfg = CollectConfig::new(
+                            i,
+                            me.config.dagger_seed(s.name(), r, i),
+                            me.config.demonstrations_per_mode,
+                        );
+                        collect(&s, &cfg, Some(&driver), &f, &|_| {})?;
+                        all.push(f);
+                    }
+                    (me.on_event)(StudyEvent::Progress(
+                        (r as f64 - 0.5) / rounds as f64,
+                        format!("round {r}: retraining on {} files", all.len()),
+                    ));
+                    let cfg = me.config.coil_training(s.name(), r);
+                    train_low_level(&s, &all, &round_dir(r), false, &cfg, false, |_| {})?;
+                }
+                Ok(())
+            })?;
+        }
+        self.train_network(Stage::TrainIl, &files, &il, true)?;
+        let marker = hreil.join("model.json");
+        self.stage(Stage::TrainHl, Some(&marker), |me| {
+            let switcher = me.config.switcher_for(s.name());
+            let total = switcher.ppo.total_timesteps.max(1) as f64;
+            let resume = me.resume
+                && hreil
+                    .join("checkpoints")
+                    .join("ppo-checkpoint.json")
+                    .exists();
+            train_switcher(&s, Some(&coil), &hreil, &switcher, resume, |u| {
+                (me.on_event)(StudyEvent::Progress(
+                    u.global_step as f64 / total,
+                    format!(
+                        "{} steps · return {:.2} · {:.0} steps/s",
+                        u.global_step, u.episodic_return, u.steps_per_second
+                    ),
+                ));
+            })?;
+            Ok(())
+        })?;
+        // Evaluation always runs (it is fast and the figures need its recordings).
+        self.stage(Stage::Eval, None, |me| {
+            let models = Models::load(&s, Some(&coil), Some(&il), Some(&hreil))?;
+            let names: Vec<String> = METHODS.iter().map(|m| m.to_string()).collect();
+            let methods = evaluation::methods(&s, &models, &names)?;
+            let eval_seed = me.config.eval_seed(s.name());
+            let cfg = EvalConfig {
+                episodes: me.config.eval_episodes,
+                seed: eval_seed,
+                setting: SettingChoice::Mixed,
+                decision_steps: None,
+                record: me.config.recorded_episodes,
+            };
+            me.results = evaluation::evaluate(&s, &models, &methods, &cfg)?;
+            // The experts on the same episodes: what the learned modes are judged against.
+            let experts = Models::default();
+            let names: Vec<String> = modes.clone();
+            let methods = evaluation::methods(&s, &experts, &names)?;
+            let cfg = EvalConfig { record: 0, ..cfg };
+            me.experts = evaluation::evaluate(&s, &experts, &methods, &cfg)?;
+            let eval_dir = me.dir.join("eval");
+            std::fs::create_dir_all(&eval_dir).map_err(io(&eval_dir))?;
+            let doc = serde_json::json!({
+                "scenario": s.name(),
+                "seed": eval_seed,
+                "purpose": Purpose::Evaluation.name(),
+                "episodes": me.config.eval_episodes,
+                "methods": summaries(&me.results),
+                "experts": summaries(&me.experts),
+            });
+            write_atomically(
+                &eval_dir.join("results.json"),
+                &serde_json::to_vec_pretty(&doc).unwrap_or_default(),
+            )?;
+            Ok(())
+        })?;
+        let mut figures = Vec::new();
+        self.stage(Stage::Figures, None, |me| {
+            figures = draw_figures(&s, &me.dir, me.config, &me.results, &modes)?;
+            Ok(())
+        })?;
+        let claims = check_claims(&self.results);
+        Ok(ScenarioOutcome {
+            name: s.name().into(),
+            modes,
+            results: std::mem::take(&mut self.results),
+            experts: std::mem::take(&mut self.experts),
+            claims,
+            figures,
+        })
+    }
+}
+
+/// The paper's claims on one scenario's results (every method on the same episodes).
+pub fn check_claims(results: &[MethodResult]) -> Vec<Claim> {
+    let episodes: Vec<(String, Vec<claims::Episode>)> = results
+        .iter()
+        .map(|r| {
+            let e = r
+                .episodes
+                .iter()
+                .map(|e| claims::Episode {
+                    reward: e.reward,
+                    difficult: e.setting == nearmiss_scenarios::Setting::Difficult,
+                    collision: e.collision,
+                    destination: e.destination,
+                    time: e.time,
+                })
+                .collect();
+            (r.name.clone(), e)
+        })
+        .collect();
+    let methods: Vec<claims::MethodEpisodes<'_>> = episodes
+        .iter()
+        .map(|(name, e)| claims::MethodEpisodes { name, episodes: e })
+        .collect();
+    claims::check_claims(&methods)
+}
+
+pub(crate) fn summaries(results: &[MethodResult]) -> serde_json::Map<String, serde_json::Value> {
+    results
+        .iter()
+        .map(|r| {
+            (
+                r.name.clone(),
+                serde_json::to_value(MethodSummary::from(r)).unwrap_or_default(),
+            )
+        })
+        .collect()
+}
