@@ -116,6 +116,117 @@ fn reproduce_writes_the_report_results_and_figures_and_resumes() {
     assert!(e.status.success(), "{}", stderr(&e));
     let j: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
     assert_eq!(j["methods"]["timid"]["episodes"], 10);
+    // By default eval plays the study's own held-out episodes (the same numbers) and keeps
+    // the study's eval/results.json.
+    let own = std::fs::read(run.join("eval/results.json")).unwrap();
+    let e = nearmiss(&[
+        "eval",
+        "--scenario",
+        "halting-car",
+        "--run",
+        run.to_str().unwrap(),
+        "--episodes",
+        "20",
+        "--json",
+    ]);
+    assert!(e.status.success(), "{}", stderr(&e));
+    let j: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    let eval_seed = &v["config"]["seeds"]["halting-car"]["evaluation[0]"];
+    assert_eq!(&j["seed"], eval_seed);
+    for method in ["hreil", "il", "aggressive", "timid", "random"] {
+        assert_eq!(
+            j["methods"][method]["reward_mean"],
+            v["scenarios"]["halting-car"][method]["reward_mean"],
+            "{method}"
+        );
+    }
+    assert_eq!(std::fs::read(run.join("eval/results.json")).unwrap(), own);
+    assert!(run
+        .join(format!("eval/results-seed-{eval_seed}.json"))
+        .exists());
+    // Episodes the study trained on are refused unless asked for.
+    let demo_seed = v["config"]["seeds"]["halting-car"]["demonstrations[1]"].to_string();
+    let t_json = out.join("t.json");
+    let args = [
+        "eval",
+        "--scenario",
+        "halting-car",
+        "--run",
+        run.to_str().unwrap(),
+        "--episodes",
+        "5",
+        "--seed",
+        &demo_seed,
+        "--out",
+        t_json.to_str().unwrap(),
+    ];
+    let e = nearmiss(&args);
+    assert_eq!(e.status.code(), Some(2), "{}", stderr(&e));
+    assert!(stderr(&e).contains("demonstrations[1]"), "{}", stderr(&e));
+    let mut allowed = args.to_vec();
+    allowed.push("--allow-training-episodes");
+    let e = nearmiss(&allowed);
+    assert!(e.status.success(), "{}", stderr(&e));
+    // The claims are judged with their statistics and every learned mode is compared.
+    let claims = v["claims"]["halting-car"].as_array().unwrap();
+    assert_eq!(claims.len(), 5);
+    for c in claims {
+        assert!(c["verdict"].is_string() && c["test"].is_string(), "{c}");
+    }
+    assert_eq!(v["modes"]["halting-car"].as_array().unwrap().len(), 2);
+    assert!(report.contains("Learned modes against their experts"));
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn reproduce_at_many_seeds_summarises_them() {
+    let out = std::env::temp_dir().join(format!("nearmiss-seeds-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let args = [
+        "reproduce",
+        "--quick",
+        "--scenarios",
+        "halting-car",
+        "--demonstrations",
+        "64",
+        "--timesteps",
+        "2048",
+        "--eval-episodes",
+        "20",
+        "--seeds",
+        "3,9",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let o = nearmiss(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    for seed in [3, 9] {
+        let r: serde_json::Value = serde_json::from_slice(
+            &std::fs::read(out.join(format!("seed-{seed}/results.json"))).unwrap(),
+        )
+        .unwrap();
+        assert_eq!(r["seed"], seed);
+    }
+    let s: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["seeds"], serde_json::json!([3, 9]));
+    let claims = s["scenarios"][0]["claims"].as_array().unwrap();
+    assert_eq!(claims.len(), 5);
+    for c in claims {
+        assert_eq!(c["verdicts"].as_array().unwrap().len(), 2);
+    }
+    let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(
+        md.contains("at 2 seeds") && md.contains("## halting-car"),
+        "{md}"
+    );
+    // A resume with other seeds is refused.
+    let mut other = args.to_vec();
+    other[11] = "3,10";
+    other.push("--resume");
+    let o = nearmiss(&other);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     let _ = std::fs::remove_dir_all(&out);
 }
 

@@ -226,13 +226,7 @@ fn print_outcome(config: &StudyConfig, outcome: &StudyOutcome) {
             .iter()
             .filter(|c| !matches!(c.verdict, Verdict::Holds))
         {
-            println!(
-                "    {} {} ({}; {})",
-                verdict_mark(c.verdict),
-                c.claim,
-                c.detail,
-                claim_numbers(c)
-            );
+            println!("    {} {} ({})", verdict_mark(c.verdict), c.claim, c.detail);
         }
     }
 }
