@@ -11,5 +11,5 @@ pub mod policies;
 pub mod remark;
 pub mod switcher;
 
-pub use low_level::{train_low_level, LearnedPolicy, LowLevelModel, ModelCard, ModelError};
+pub use low_level::{LearnedPolicy, LowLevelModel, ModelCard, ModelError};
 pub use policies::{resolve, PolicyError, PolicySource};

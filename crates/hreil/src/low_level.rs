@@ -1,4 +1,4 @@
-//! Low-level driving modes learned by imitation: training them from demonstrations, the model
+//! Low-level driving modes learned by imitation: training them on demonstrations, the model
 //! directory (weights + a JSON card), loading with checks, and the learned policies.
 //!
 //! A model directory holds `model.safetensors` (the weights), `model.json` (the card: scenario,
@@ -6,7 +6,6 @@
 //! files with their hashes, versions), `training.csv` (one row per epoch with the validation L1
 //! of every mode) and `checkpoints/` (for `--resume`).
 
-use nearmiss_demos::{fnv1a64, read_demos, Demos};
 use nearmiss_learn::{
     checkpoint::write_atomically, default_device, load_inference, train, Checkpointing, Dataset,
     Heads, InferenceMlp, NetworkShape, Normalizer, Progress, TrainConfig, Trained,
@@ -14,7 +13,7 @@ use nearmiss_learn::{
 use nearmiss_scenarios::{Observation, Policy, Scenario};
 use nearmiss_sim::Control;
 use serde::{Deserialize, Serialize};
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Arc;
 
 const FORMAT: &str = "nearmiss-low-level-1";
@@ -22,9 +21,6 @@ const FORMAT: &str = "nearmiss-low-level-1";
 /// Why a low-level model could not be trained, saved or loaded.
 #[derive(Debug, thiserror::Error)]
 pub enum ModelError {
-    /// A demonstration file could not be used.
-    #[error(transparent)]
-    Demos(#[from] nearmiss_demos::DemosError),
     /// Training failed.
     #[error(transparent)]
     Learn(#[from] nearmiss_learn::LearnError),
@@ -105,95 +101,34 @@ pub struct TrainSummary {
     pub samples: usize,
 }
 
-fn mismatch(path: impl Into<String>, message: impl Into<String>) -> ModelError {
+/// A [`ModelError::Mismatch`].
+pub fn mismatch(path: impl Into<String>, message: impl Into<String>) -> ModelError {
     ModelError::Mismatch {
         path: path.into(),
         message: message.into(),
     }
 }
 
-/// Checks that a demonstration file belongs to `scenario`; returns its mode index.
-fn check_demos(demos: &Demos, path: &Path, scenario: &Scenario) -> Result<usize, ModelError> {
-    let p = path.display().to_string();
-    let sc = &demos.sidecar;
-    if sc.scenario.name != scenario.name() {
-        return Err(mismatch(
-            &p,
-            format!(
-                "demonstrations of scenario {:?}, not {:?}",
-                sc.scenario.name,
-                scenario.name()
-            ),
-        ));
-    }
-    if sc.observation.components != scenario.component_names() {
-        return Err(mismatch(
-            &p,
-            format!(
-                "observation layout {:?} differs from the scenario's {:?}",
-                sc.observation.components,
-                scenario.component_names()
-            ),
-        ));
-    }
-    scenario.spec.mode_index(&sc.mode).ok_or_else(|| {
-        mismatch(
-            &p,
-            format!(
-                "mode {:?} is not one of the scenario's modes {:?}",
-                sc.mode,
-                scenario.spec.mode_names()
-            ),
-        )
-    })
-}
-
-/// Trains the branched network (or, with `plain`, the IL baseline) on demonstration files and
-/// writes the model directory `out`.
+/// Trains the branched network (or, with `plain`, the IL baseline) on `ds` — demonstrations
+/// read from `files` (recorded in the card) — and writes the model directory `out`. Reading
+/// demonstration files is the study's job (`nearmiss_study::imitation`), so that the method
+/// does not depend on the data format.
 #[allow(clippy::too_many_arguments)]
 pub fn train_low_level(
     scenario: &Scenario,
-    data: &[PathBuf],
+    ds: &Dataset,
+    files: Vec<DataFile>,
     out: &Path,
     plain: bool,
     config: &TrainConfig,
     resume: bool,
     on_progress: impl FnMut(Progress),
 ) -> Result<TrainSummary, ModelError> {
-    if data.is_empty() {
+    if files.is_empty() || ds.is_empty() {
         return Err(mismatch(
             out.display().to_string(),
-            "no demonstration files given (--data)",
+            "no demonstrations given (--data)",
         ));
-    }
-    let d = scenario.layout.len();
-    let mut ds = Dataset {
-        inputs: d,
-        outputs: 2,
-        ..Default::default()
-    };
-    let mut files = Vec::new();
-    for (k, path) in data.iter().enumerate() {
-        let demos = read_demos(path)?;
-        let mode = check_demos(&demos, path, scenario)?;
-        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
-            path: path.display().to_string(),
-            source,
-        })?;
-        files.push(DataFile {
-            path: path.display().to_string(),
-            fnv1a64: format!("{:016x}", fnv1a64(&bytes)),
-            mode: demos.sidecar.mode.clone(),
-            rows: demos.rows() as u64,
-            episodes: demos.sidecar.episodes,
-        });
-        ds.x.extend_from_slice(&demos.observations);
-        ds.y.extend_from_slice(&demos.actions);
-        let branch = if plain { 0 } else { mode as u8 };
-        ds.branch.extend(std::iter::repeat_n(branch, demos.rows()));
-        // Episodes of different files are different groups for the validation split.
-        ds.group
-            .extend(demos.episode.iter().map(|&e| ((k as u64) << 40) | e));
     }
     let branches = if plain { 1 } else { scenario.mode_count() };
     let b = scenario.spec.action;
@@ -212,7 +147,7 @@ pub fn train_low_level(
         resume,
     };
     let trained = train(
-        &ds,
+        ds,
         &heads,
         config,
         &default_device(),

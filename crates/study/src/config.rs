@@ -30,8 +30,14 @@ pub struct StudyConfig {
     pub scenarios: Vec<String>,
     /// Demonstration episodes per mode.
     pub demonstrations_per_mode: u64,
+    /// Demonstration episodes per mode where a scenario needs another number.
+    #[serde(default)]
+    pub scenario_demonstrations: BTreeMap<String, u64>,
     /// The branched CoIL network's training (its seed comes from the seed plan).
     pub imitation: TrainConfig,
+    /// The CoIL training where a scenario needs another one.
+    #[serde(default)]
+    pub scenario_imitation: BTreeMap<String, TrainConfig>,
     /// The plain IL baseline's training (its seed comes from the seed plan).
     pub plain_imitation: TrainConfig,
     /// The high-level policy's training (its seed comes from the seed plan).
@@ -103,8 +109,20 @@ impl StudyConfig {
     pub fn coil_training(&self, scenario: &str, round: u32) -> TrainConfig {
         TrainConfig {
             seed: self.seed_of(Purpose::CoilTraining, scenario, u64::from(round)),
-            ..self.imitation.clone()
+            ..self
+                .scenario_imitation
+                .get(scenario)
+                .unwrap_or(&self.imitation)
+                .clone()
         }
+    }
+
+    /// Demonstration episodes per mode for `scenario`.
+    pub fn demonstrations(&self, scenario: &str) -> u64 {
+        self.scenario_demonstrations
+            .get(scenario)
+            .copied()
+            .unwrap_or(self.demonstrations_per_mode)
     }
 
     /// The plain IL training configuration for `scenario`.
@@ -131,11 +149,27 @@ impl StudyConfig {
     }
 
     /// The quick preset: the whole pipeline in minutes, with learned modes that match their
-    /// experts (docs/hreil.md gives the measurements behind each number).
+    /// experts (docs/hreil.md gives the measurements behind each number). The CoIL network
+    /// trains every epoch with a cosine-decayed learning rate: with a constant rate and early
+    /// stopping, Cross Traffic's learned timid mode collided in 16–28 % of difficult episodes
+    /// at some seeds (expert < 1 %); with 5,000 demonstrations per mode and the cosine rate it
+    /// stayed within 2 points at every seed tried. Merge gets 10,000 and a higher peak rate.
     pub fn quick(seed: u64) -> Self {
         let mut switcher = SwitcherConfig::default();
         switcher.ppo.total_timesteps = 200_000;
         let imitation = TrainConfig {
+            max_epochs: 20,
+            samples_per_epoch: 400_000,
+            cosine_lr: true,
+            patience: 20,
+            ..TrainConfig::default()
+        };
+        let merge = TrainConfig {
+            learning_rate: 3e-3,
+            ..imitation.clone()
+        };
+        // The plain IL baseline is the paper's: trained as before (it need not match anyone).
+        let plain_imitation = TrainConfig {
             max_epochs: 20,
             samples_per_epoch: 200_000,
             ..TrainConfig::default()
@@ -144,9 +178,11 @@ impl StudyConfig {
             preset: "quick".into(),
             seed,
             scenarios: PAPER_SCENARIOS.iter().map(|s| s.to_string()).collect(),
-            demonstrations_per_mode: 2_000,
-            plain_imitation: imitation.clone(),
+            demonstrations_per_mode: 5_000,
+            scenario_demonstrations: BTreeMap::from([("merge".to_string(), 10_000)]),
+            plain_imitation,
             imitation,
+            scenario_imitation: BTreeMap::from([("merge".to_string(), merge)]),
             switcher,
             eval_episodes: 1_000,
             completion_runs: 500,
@@ -163,7 +199,15 @@ impl StudyConfig {
         let mut c = Self::quick(seed);
         c.preset = "full".into();
         c.demonstrations_per_mode = 80_000;
-        c.imitation = TrainConfig::default();
+        c.scenario_demonstrations.clear();
+        // The cosine rate through all 30 epochs removed the training-seed spread of the
+        // 80,000-episode networks (docs/imitation.md).
+        c.imitation = TrainConfig {
+            cosine_lr: true,
+            patience: 30,
+            ..TrainConfig::default()
+        };
+        c.scenario_imitation.clear();
         c.plain_imitation = TrainConfig::default();
         c.switcher.ppo.total_timesteps = 1_000_000;
         c.switcher_timesteps = BTreeMap::from([("merge".to_string(), 2_000_000)]);

@@ -9,6 +9,7 @@
 pub mod claims;
 pub mod config;
 pub mod figures;
+pub mod imitation;
 pub mod many;
 pub mod modes;
 pub mod pipeline;

@@ -20,10 +20,11 @@
 use crate::claims::{self, Claim};
 use crate::config::{StudyConfig, METHODS};
 use crate::figures::draw_figures;
+use crate::imitation::{train_low_level, ImitationError};
 use crate::report::{write_report, write_results};
 use nearmiss_demos::{collect, CollectConfig, Driver};
 use nearmiss_hreil::evaluation::{self, EvalConfig, MethodResult, MethodSummary, Models};
-use nearmiss_hreil::low_level::{train_low_level, LowLevelModel, ModelError};
+use nearmiss_hreil::low_level::{LowLevelModel, ModelError};
 use nearmiss_hreil::switcher::{run_paths, train_switcher, SwitcherError};
 use nearmiss_learn::checkpoint::write_atomically;
 use nearmiss_learn::LearnError;
@@ -129,6 +130,9 @@ pub enum StudyError {
     /// From the low-level models.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// From training on demonstration files.
+    #[error(transparent)]
+    Imitation(#[from] ImitationError),
     /// From the high level.
     #[error(transparent)]
     Switcher(#[from] SwitcherError),
@@ -374,7 +378,7 @@ impl ScenarioRun<'_> {
         };
         let last_file = noisy_files.last().or(files.last()).cloned();
         self.stage(Stage::Collect, last_file.as_deref(), |me| {
-            let n = me.config.demonstrations_per_mode;
+            let n = me.config.demonstrations(s.name());
             let k = (files.len() + noisy_files.len()) as f64;
             for (i, f) in files.iter().enumerate() {
                 let seed = me
@@ -440,7 +444,7 @@ impl ScenarioRun<'_> {
                         let cfg = CollectConfig::new(
                             i,
                             me.config.dagger_seed(s.name(), r, i),
-                            me.config.demonstrations_per_mode,
+                            me.config.demonstrations(s.name()),
                         );
                         collect(&s, &cfg, Some(&driver), &f, &|_| {})?;
                         all.push(f);

@@ -123,13 +123,14 @@ pub fn write_report(
         config.preset, config.seed
     ));
     r.push_str(&format!(
-        "{} scenarios; {} demonstration episodes per mode; H-ReIL trained for {} high-level \
+        "{} scenarios; {} demonstration episodes per mode (per-scenario exceptions: {:?}); H-ReIL trained for {} high-level \
          steps (per-scenario exceptions: {:?}); {} held-out evaluation episodes per method \
          (mixed settings, the same episodes for every method and for the experts; their seed \
          is each scenario's `evaluation[0]` in the configuration below). Total wall time \
          {:.1} s.\n\n",
         outcome.scenarios.len(),
         config.demonstrations_per_mode,
+        config.scenario_demonstrations,
         config.switcher.ppo.total_timesteps,
         config.switcher_timesteps,
         config.eval_episodes,

@@ -22,8 +22,8 @@ pub enum Bench {
     /// Imitation training (samples/s) and network inference (batch 256, batch 1).
     Learn(LearnArgs),
     /// H-ReIL's PPO training: high-level environment steps per second, rollouts and
-    /// learning included (compare: stable-baselines3's PPO, about 780 steps/s on CartPole
-    /// here with one torch thread).
+    /// learning included (python/bench_ppo.py measures stable-baselines3's PPO on the same
+    /// environment in the same run for a ratio).
     Ppo(PpoArgs),
 }
 
@@ -282,7 +282,6 @@ fn ppo(args: PpoArgs) -> Result<()> {
     let _ = std::fs::remove_dir_all(&dir);
     let model = result.map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
     let rate = model.timesteps as f64 / seconds;
-    let sb3 = 780.0;
     if args.json {
         let out = json!({
             "benchmark": "ppo",
@@ -294,7 +293,6 @@ fn ppo(args: PpoArgs) -> Result<()> {
             "threads": rayon::current_num_threads(),
             "seconds": seconds,
             "steps_per_sec": rate.round(),
-            "ratio_vs_sb3_cartpole_780": rate / sb3,
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
@@ -311,7 +309,7 @@ fn ppo(args: PpoArgs) -> Result<()> {
             config.num_envs
         );
         println!("  wall time             {seconds:>12.2} s");
-        println!("  training              {rate:>12.0} high-level steps/s ({:.0}× SB3's ~780 on CartPole)", rate / sb3);
+        println!("  training              {rate:>12.0} high-level steps/s");
     }
     Ok(())
 }

@@ -65,6 +65,7 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(n) = args.demonstrations {
         config.demonstrations_per_mode = n;
+        config.scenario_demonstrations.clear();
     }
     if let Some(n) = args.timesteps {
         config.switcher.ppo.total_timesteps = n;

@@ -3,8 +3,8 @@
 use crate::commands::run::load_scenario;
 use crate::user_bail;
 use anyhow::Result;
-use nearmiss_hreil::train_low_level;
 use nearmiss_learn::{Progress, TrainConfig};
+use nearmiss_study::imitation::train_low_level;
 use std::path::PathBuf;
 
 /// Flags of `nearmiss train-il`.

@@ -2,9 +2,10 @@
 //! refusals) → driving.
 
 use nearmiss_demos::{collect, CollectConfig};
-use nearmiss_hreil::{resolve, train_low_level, LowLevelModel};
+use nearmiss_hreil::{resolve, LowLevelModel};
 use nearmiss_learn::TrainConfig;
 use nearmiss_scenarios::{run_episodes, Scenario, SettingChoice};
+use nearmiss_study::imitation::train_low_level;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 

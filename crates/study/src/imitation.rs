@@ -1,0 +1,126 @@
+//! Demonstration files → the low-level networks: reads and checks `nearmiss collect` files
+//! into a training set and trains on it with `nearmiss_hreil::low_level` (which knows nothing
+//! of the file format).
+
+use nearmiss_demos::{fnv1a64, read_demos, Demos, DemosError};
+use nearmiss_hreil::low_level::{self, mismatch, DataFile, ModelError, TrainSummary};
+use nearmiss_learn::{Dataset, Progress, TrainConfig};
+use nearmiss_scenarios::Scenario;
+use std::path::{Path, PathBuf};
+
+/// Why training from demonstration files failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ImitationError {
+    /// A demonstration file could not be read.
+    #[error(transparent)]
+    Demos(#[from] DemosError),
+    /// The data does not fit, or training or writing the model failed.
+    #[error(transparent)]
+    Model(#[from] ModelError),
+}
+
+/// Checks that a demonstration file belongs to `scenario`; returns its mode index.
+fn check_demos(demos: &Demos, path: &Path, scenario: &Scenario) -> Result<usize, ModelError> {
+    let p = path.display().to_string();
+    let sc = &demos.sidecar;
+    if sc.scenario.name != scenario.name() {
+        return Err(mismatch(
+            &p,
+            format!(
+                "demonstrations of scenario {:?}, not {:?}",
+                sc.scenario.name,
+                scenario.name()
+            ),
+        ));
+    }
+    if sc.observation.components != scenario.component_names() {
+        return Err(mismatch(
+            &p,
+            format!(
+                "observation layout {:?} differs from the scenario's {:?}",
+                sc.observation.components,
+                scenario.component_names()
+            ),
+        ));
+    }
+    scenario.spec.mode_index(&sc.mode).ok_or_else(|| {
+        mismatch(
+            &p,
+            format!(
+                "mode {:?} is not one of the scenario's modes {:?}",
+                sc.mode,
+                scenario.spec.mode_names()
+            ),
+        )
+    })
+}
+
+/// Reads demonstration files into one training set (each row's branch is its file's mode, or
+/// 0 for the plain network) and describes the files for the model card.
+pub fn read_training_data(
+    scenario: &Scenario,
+    data: &[PathBuf],
+    plain: bool,
+) -> Result<(Dataset, Vec<DataFile>), ImitationError> {
+    let mut ds = Dataset {
+        inputs: scenario.layout.len(),
+        outputs: 2,
+        ..Default::default()
+    };
+    let mut files = Vec::new();
+    for (k, path) in data.iter().enumerate() {
+        let demos = read_demos(path)?;
+        let mode = check_demos(&demos, path, scenario)?;
+        let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+            path: path.display().to_string(),
+            source,
+        })?;
+        files.push(DataFile {
+            path: path.display().to_string(),
+            fnv1a64: format!("{:016x}", fnv1a64(&bytes)),
+            mode: demos.sidecar.mode.clone(),
+            rows: demos.rows() as u64,
+            episodes: demos.sidecar.episodes,
+        });
+        ds.x.extend_from_slice(&demos.observations);
+        ds.y.extend_from_slice(&demos.actions);
+        let branch = if plain { 0 } else { mode as u8 };
+        ds.branch.extend(std::iter::repeat_n(branch, demos.rows()));
+        // Episodes of different files are different groups for the validation split.
+        ds.group
+            .extend(demos.episode.iter().map(|&e| ((k as u64) << 40) | e));
+    }
+    Ok((ds, files))
+}
+
+/// Trains the branched network (or, with `plain`, the IL baseline) on demonstration files and
+/// writes the model directory `out`.
+#[allow(clippy::too_many_arguments)]
+pub fn train_low_level(
+    scenario: &Scenario,
+    data: &[PathBuf],
+    out: &Path,
+    plain: bool,
+    config: &TrainConfig,
+    resume: bool,
+    on_progress: impl FnMut(Progress),
+) -> Result<TrainSummary, ImitationError> {
+    if data.is_empty() {
+        return Err(mismatch(
+            out.display().to_string(),
+            "no demonstration files given (--data)",
+        )
+        .into());
+    }
+    let (ds, files) = read_training_data(scenario, data, plain)?;
+    Ok(low_level::train_low_level(
+        scenario,
+        &ds,
+        files,
+        out,
+        plain,
+        config,
+        resume,
+        on_progress,
+    )?)
+}
