@@ -882,6 +882,8 @@ mod tests {
         obs: Vec<f32>,
         rng: ChaCha8Rng,
         episodes: u64,
+        /// `first_episode` of every reset.
+        resets: Vec<u64>,
     }
 
     impl Bandit {
@@ -891,6 +893,7 @@ mod tests {
                 obs: vec![0.0; n],
                 rng: ChaCha8Rng::seed_from_u64(0),
                 episodes: 0,
+                resets: Vec::new(),
             }
         }
         fn draw(&mut self) {
@@ -920,11 +923,14 @@ mod tests {
         }
         fn reset(&mut self, seed: u64, first_episode: u64) -> &[f32] {
             self.episodes = first_episode + self.n as u64;
+            self.resets.push(first_episode);
             self.rng = ChaCha8Rng::seed_from_u64(seed ^ first_episode);
             self.draw();
             &self.obs
         }
         fn step(&mut self, a: &[usize], out: &mut [Transition]) -> Result<&[f32], Never> {
+            // Every step ends every episode; the copies start the next ones.
+            self.episodes += self.n as u64;
             for i in 0..self.n {
                 let good = if self.obs[i] > 0.0 { 1 } else { 0 };
                 out[i] = Transition {
@@ -1006,6 +1012,8 @@ mod tests {
         .unwrap();
         assert_eq!(resumed.log.len(), 4);
         assert_eq!(resumed.log[2].update, 3);
+        // The resumed run goes on with fresh episodes: 4 at the reset, then 4 per step.
+        assert_eq!(env.resets, [0, 4 + 2 * 64 * 4]);
         let other = PpoConfig {
             hidden: 32,
             ..longer
