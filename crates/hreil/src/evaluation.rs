@@ -1,12 +1,14 @@
 //! Evaluating the compared methods of the paper on the same episodes.
 //!
 //! Every method drives through the same high-level environment P_h^{t_s}: `hreil` chooses a
-//! mode with the trained PPO policy (its most probable mode), a mode's name keeps that mode
+//! mode with the trained PPO policy (sampled from it with the episode's own switcher stream,
+//! as PPO trained it; with `greedy`, its most probable mode), a mode's name keeps that mode
 //! throughout (the paper's Aggressive and Timid: one branch of the CoIL network), `random`
 //! draws a mode uniformly at every decision, and `il` is the plain IL network as the only
-//! mode. Without a CoIL model the modes are the scenario's rule-based experts. Episode `e` of seed `s` has the same initial state, setting, ado-car behaviour and
-//! observation noise for every method (common random numbers: the environment's generator
-//! depends on neither the policy nor its draws).
+//! mode. Without a CoIL model the modes are the scenario's rule-based experts. Episode `e` of
+//! seed `s` has the same initial state, setting, ado-car behaviour and observation noise for
+//! every method (common random numbers: every random process of the episode has its own
+//! stream, see `nearmiss_scenarios::rng`).
 
 use crate::high_level::{driving_env, HighLevelError, ModeSet};
 use crate::low_level::{LowLevelModel, ModelError};
@@ -104,6 +106,10 @@ pub struct EvalConfig {
     pub decision_steps: Option<u32>,
     /// Record the trajectories of the first this many episodes of each method.
     pub record: u64,
+    /// H-ReIL takes its most probable mode at each decision instead of sampling one from
+    /// its policy (the default: PPO optimises the stochastic policy, and where mixing the
+    /// modes is what pays — Unprotected Turn — the greedy one is a different, worse policy).
+    pub greedy: bool,
 }
 
 /// One low-level step of a recorded episode.
@@ -288,6 +294,7 @@ pub fn evaluate(
                                 config.seed,
                                 e,
                                 e < config.record,
+                                config.greedy,
                             )
                         })
                         .collect::<Result<Vec<_>, HighLevelError>>()
@@ -328,6 +335,7 @@ fn run_one(
     seed: u64,
     episode: u64,
     record: bool,
+    greedy: bool,
 ) -> Result<EpisodeOutcome, HighLevelError> {
     let name = env.low_level().scenario().name().to_string();
     let mut switch_rng = episode_rng(seed, &name, episode, Process::Switcher);
@@ -338,9 +346,14 @@ fn run_one(
     let (mut reward, mut low_steps) = (0.0, 0u32);
     loop {
         let mode = match method {
-            Method::Hreil(_) => policy
-                .as_deref_mut()
-                .map_or(0, |p| p.greedy(&env.low_level().observation().values)),
+            Method::Hreil(_) => policy.as_deref_mut().map_or(0, |p| {
+                let obs = &env.low_level().observation().values;
+                if greedy {
+                    p.greedy(obs)
+                } else {
+                    p.sample(obs, switch_rng.random::<f64>()).0
+                }
+            }),
             Method::Mode(i) => *i,
             Method::Random => switch_rng.random_range(0..n_modes),
             Method::Il => 0,

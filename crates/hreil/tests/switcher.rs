@@ -38,6 +38,7 @@ fn trained_switcher_is_not_worse_than_the_best_single_mode() {
     let names: Vec<String> = ["hreil", "aggressive", "timid"].map(String::from).to_vec();
     let methods = evaluation::methods(&s, &models, &names).unwrap();
     let cfg = EvalConfig {
+        greedy: false,
         episodes: 600,
         seed: 12345,
         setting: SettingChoice::Mixed,

@@ -487,6 +487,7 @@ impl ScenarioRun<'_> {
             let methods = evaluation::methods(&s, &models, &names)?;
             let eval_seed = me.config.eval_seed(s.name());
             let cfg = EvalConfig {
+                greedy: false,
                 episodes: me.config.eval_episodes,
                 seed: eval_seed,
                 setting: SettingChoice::Mixed,

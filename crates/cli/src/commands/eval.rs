@@ -57,6 +57,9 @@ pub struct Args {
     /// Allow a --seed whose episodes the study trained on.
     #[arg(long)]
     allow_training_episodes: bool,
+    /// H-ReIL takes its most probable mode at each decision instead of sampling its policy.
+    #[arg(long)]
+    greedy: bool,
     /// Replace RUN/eval/results.json even if it holds the study's results.
     #[arg(long)]
     overwrite: bool,
@@ -129,6 +132,7 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     let config = EvalConfig {
+        greedy: args.greedy,
         episodes: args.episodes,
         seed,
         setting: args.setting.into(),
@@ -151,6 +155,7 @@ pub fn run(args: Args) -> Result<()> {
         "scenario": scenario.name(),
         "seed": seed,
         "episodes": args.episodes,
+        "greedy": args.greedy,
         "methods": summaries,
     });
     let text = serde_json::to_string_pretty(&doc)?;
