@@ -63,10 +63,18 @@ pub struct StudyConfig {
     pub noise_injection: BTreeMap<String, f64>,
     /// PPO timesteps per scenario where they differ from `switcher.ppo.total_timesteps`.
     pub switcher_timesteps: BTreeMap<String, u64>,
+    /// PPO runs from different initialisations (`ppo[k]`); the one with the best training
+    /// return over its last updates is kept.
+    #[serde(default = "one")]
+    pub switcher_restarts: u32,
     /// The seeds every purpose uses, per scenario (derived from `seed`; written out so that
     /// a run's configuration says exactly which episodes it trained and evaluated on).
     #[serde(default)]
     pub seeds: BTreeMap<String, BTreeMap<String, u64>>,
+}
+
+fn one() -> u32 {
+    1
 }
 
 impl StudyConfig {
@@ -144,7 +152,16 @@ impl StudyConfig {
         let plan = self.seed_plan();
         self.seeds = scenarios
             .iter()
-            .map(|(name, modes)| (name.clone(), plan.table(name, *modes, self.rounds(name))))
+            .map(|(name, modes)| {
+                let mut t = plan.table(name, *modes, self.rounds(name));
+                for k in 1..self.switcher_restarts {
+                    t.insert(
+                        format!("ppo[{k}]"),
+                        plan.seed(Purpose::Ppo, name, u64::from(k)),
+                    );
+                }
+                (name.clone(), t)
+            })
             .collect();
     }
 
@@ -190,6 +207,7 @@ impl StudyConfig {
             dagger_rounds: BTreeMap::new(),
             noise_injection: BTreeMap::from([("merge".to_string(), 0.02)]),
             switcher_timesteps: BTreeMap::from([("merge".to_string(), 1_000_000)]),
+            switcher_restarts: 3,
             seeds: BTreeMap::new(),
         }
     }

@@ -462,22 +462,66 @@ impl ScenarioRun<'_> {
         self.train_network(Stage::TrainIl, &files, &il, true)?;
         let marker = hreil.join("model.json");
         self.stage(Stage::TrainHl, Some(&marker), |me| {
-            let switcher = me.config.switcher_for(s.name());
-            let total = switcher.ppo.total_timesteps.max(1) as f64;
-            let resume = me.resume
-                && hreil
-                    .join("checkpoints")
-                    .join("ppo-checkpoint.json")
-                    .exists();
-            train_switcher(&s, Some(&coil), &hreil, &switcher, resume, |u| {
-                (me.on_event)(StudyEvent::Progress(
-                    u.global_step as f64 / total,
-                    format!(
-                        "{} steps · return {:.2} · {:.0} steps/s",
-                        u.global_step, u.episodic_return, u.steps_per_second
-                    ),
-                ));
-            })?;
+            // PPO from `restarts` initialisations (the `ppo[k]` streams); the run with the best
+            // training return over its last updates is kept. Selection sees training episodes
+            // only: with one run, PPO on Cross Traffic sometimes settles on "mostly aggressive"
+            // (a local optimum that random initial switching leads to).
+            let restarts = me.config.switcher_restarts.max(1);
+            let models = hreil.parent().map(Path::to_path_buf).unwrap_or_default();
+            let run_dir = |k: u32| {
+                if restarts == 1 {
+                    hreil.clone()
+                } else {
+                    models.join(format!("hreil-run{k}"))
+                }
+            };
+            let mut scores = Vec::new();
+            for k in 0..restarts {
+                let dir = run_dir(k);
+                let mut switcher = me.config.switcher_for(s.name());
+                switcher.ppo.seed = me.config.seed_of(Purpose::Ppo, s.name(), u64::from(k));
+                let total = switcher.ppo.total_timesteps.max(1) as f64;
+                if !(me.resume && dir.join("model.json").exists()) {
+                    let resume =
+                        me.resume && dir.join("checkpoints").join("ppo-checkpoint.json").exists();
+                    train_switcher(&s, Some(&coil), &dir, &switcher, resume, |u| {
+                        (me.on_event)(StudyEvent::Progress(
+                            (f64::from(k) + u.global_step as f64 / total) / f64::from(restarts),
+                            format!(
+                                "run {}/{restarts} · {} steps · return {:.2} · {:.0} steps/s",
+                                k + 1,
+                                u.global_step,
+                                u.episodic_return,
+                                u.steps_per_second
+                            ),
+                        ));
+                    })?;
+                }
+                scores.push(final_return(&dir.join("training.csv"))?);
+            }
+            if restarts > 1 {
+                let best = (0..scores.len())
+                    .max_by(|&a, &b| scores[a].total_cmp(&scores[b]).then(b.cmp(&a)))
+                    .unwrap_or(0);
+                let doc = serde_json::json!({
+                    "criterion": "mean episodic training return over the last 10 updates",
+                    "runs": (0..restarts).map(|k| serde_json::json!({
+                        "run": format!("hreil-run{k}"),
+                        "ppo_seed": me.config.seed_of(Purpose::Ppo, s.name(), u64::from(k)),
+                        "final_training_return": scores[k as usize],
+                    })).collect::<Vec<_>>(),
+                    "kept": format!("hreil-run{best}"),
+                });
+                if hreil.exists() {
+                    std::fs::remove_dir_all(&hreil).map_err(io(&hreil))?;
+                }
+                let chosen = run_dir(best as u32);
+                copy_dir(&chosen, &hreil)?;
+                write_atomically(
+                    &models.join("hreil-selection.json"),
+                    &serde_json::to_vec_pretty(&doc).unwrap_or_default(),
+                )?;
+            }
             Ok(())
         })?;
         // Evaluation always runs (it is fast and the figures need its recordings).
@@ -532,6 +576,52 @@ impl ScenarioRun<'_> {
             figures,
         })
     }
+}
+
+/// The mean episodic return of a PPO run's last 10 updates (`training.csv`), for choosing
+/// among restarts; −∞ when none finished an episode.
+fn final_return(csv: &Path) -> Result<f64, StudyError> {
+    let text = std::fs::read_to_string(csv).map_err(io(csv))?;
+    let returns: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| l.split(',').nth(2)?.parse::<f64>().ok())
+        .collect();
+    let last: Vec<f64> = returns
+        .iter()
+        .rev()
+        .take(10)
+        .copied()
+        .filter(|r| r.is_finite())
+        .collect();
+    Ok(if last.is_empty() {
+        f64::NEG_INFINITY
+    } else {
+        last.iter().sum::<f64>() / last.len() as f64
+    })
+}
+
+/// Copies the files of `from` (one level of subdirectories deep, as a model directory has)
+/// into the new directory `to`, each written atomically; `model.json` last, so a directory
+/// with a card is complete.
+fn copy_dir(from: &Path, to: &Path) -> Result<(), StudyError> {
+    std::fs::create_dir_all(to).map_err(io(to))?;
+    let mut entries: Vec<_> = std::fs::read_dir(from)
+        .map_err(io(from))?
+        .filter_map(Result::ok)
+        .map(|e| e.path())
+        .collect();
+    entries.sort_by_key(|p| p.file_name() == Some(std::ffi::OsStr::new("model.json")));
+    for p in entries {
+        let target = to.join(p.file_name().unwrap_or_default());
+        if p.is_dir() {
+            copy_dir(&p, &target)?;
+        } else {
+            let bytes = std::fs::read(&p).map_err(io(&p))?;
+            write_atomically(&target, &bytes)?;
+        }
+    }
+    Ok(())
 }
 
 /// The paper's claims on one scenario's results (every method on the same episodes).
