@@ -1,0 +1,1 @@
+//! Hostile-input tests: data (issue 16).

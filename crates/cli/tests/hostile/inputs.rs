@@ -1,0 +1,1 @@
+//! Hostile-input tests: inputs (issue 16).

@@ -1,0 +1,1 @@
+//! Hostile-input tests: writers (issue 16).
