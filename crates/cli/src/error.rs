@@ -32,7 +32,12 @@ pub fn report(e: &anyhow::Error) -> ExitCode {
     for cause in e.chain().skip(1) {
         eprintln!("  caused by: {cause}");
     }
-    if e.chain().any(|c| c.downcast_ref::<UserError>().is_some()) {
+    let users = |c: &(dyn std::error::Error + 'static)| {
+        c.downcast_ref::<UserError>().is_some()
+            || c.downcast_ref::<nearmiss_output::OutputError>()
+                .is_some_and(|o| o.is_user_error())
+    };
+    if e.chain().any(users) {
         ExitCode::from(2)
     } else {
         ExitCode::from(1)

@@ -13,6 +13,9 @@ use std::process::ExitCode;
 #[derive(Parser)]
 #[command(name = "nearmiss", version, about, long_about = None, propagate_version = true)]
 struct Cli {
+    /// Replace read-only output files (devices, FIFOs and directories are never replaced).
+    #[arg(long, global = true)]
+    force: bool,
     #[command(subcommand)]
     command: Command,
 }
@@ -50,6 +53,10 @@ fn main() -> ExitCode {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
     let cli = Cli::parse();
+    nearmiss_output::set_force(cli.force);
+    if let Err(e) = nearmiss_output::clean_up_on_signals() {
+        eprintln!("warning: temporary files will not be removed on Ctrl-C: {e}");
+    }
     let result = match cli.command {
         Command::Replay(args) => commands::replay::run(args),
         Command::Render(args) => commands::render::run(args),

@@ -15,10 +15,9 @@
 //! of a DAgger iteration (Ross et al. 2011). The `steer` and `accel` columns then hold the
 //! expert's labels, not the applied actions.
 //!
-//! The data file and its sidecar are written to temporary files next to their targets and
-//! renamed into place only when complete.
+//! The data file and its sidecar are written through [`nearmiss_output`] (temporary files
+//! renamed into place only when complete); the sidecar is committed last.
 
-use crate::atomic::TempFile;
 use crate::schema::{self, SETTINGS};
 use crate::sidecar::{self, ActionInfo, ObservationInfo, ScenarioInfo, Sidecar, METADATA_KEY};
 use crate::{DemosError, FORMAT, FORMAT_VERSION};
@@ -28,6 +27,7 @@ use arrow_array::{
     UInt32Array, UInt64Array, UInt8Array,
 };
 use arrow_schema::{DataType, SchemaRef};
+use nearmiss_output::AtomicFile;
 use nearmiss_scenarios::rng::{episode_rng, Process};
 use nearmiss_scenarios::{run_episode, Env, Expert, Policy, Scenario, Setting, SettingChoice};
 use parquet::arrow::ArrowWriter;
@@ -36,7 +36,7 @@ use parquet::file::metadata::KeyValue;
 use parquet::file::properties::WriterProperties;
 use parquet::schema::types::ColumnPath;
 use rayon::prelude::*;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::sync::mpsc::sync_channel;
 use std::sync::Arc;
@@ -374,12 +374,7 @@ pub fn collect(
     }
     let sidecar_target = sidecar::sidecar_path(out);
     for p in [out, sidecar_target.as_path()] {
-        if p.is_dir() {
-            return Err(DemosError::InvalidOptions(format!(
-                "{} is a directory",
-                p.display()
-            )));
-        }
+        nearmiss_output::check_writable(p)?;
     }
     let mut sidecar = sidecar_for(scenario, config);
     sidecar.driver = driver.map(|d| d.name.clone());
@@ -388,7 +383,7 @@ pub fn collect(
     let settings: ArrayRef = Arc::new(StringArray::from(SETTINGS.to_vec()));
     let modes: ArrayRef = Arc::new(StringArray::from(sidecar.modes.clone()));
 
-    let (data_tmp, data_file) = TempFile::create_for(out)?;
+    let data_file = AtomicFile::create(out)?;
     let parquet_err = |source| DemosError::Parquet {
         path: out.to_path_buf(),
         source,
@@ -397,12 +392,8 @@ pub fn collect(
         path: out.to_path_buf(),
         source,
     };
-    let mut writer = ArrowWriter::try_new(
-        BufWriter::with_capacity(1 << 20, data_file),
-        Arc::clone(&schema),
-        Some(props),
-    )
-    .map_err(parquet_err)?;
+    let mut writer =
+        ArrowWriter::try_new(data_file, Arc::clone(&schema), Some(props)).map_err(parquet_err)?;
 
     // A rough capacity per group from the horizon, capped: avoids most reallocations.
     let spec = &scenario.spec;
@@ -464,25 +455,19 @@ pub fn collect(
     let json = serde_json::to_string(&sidecar).expect("a sidecar serialises");
     writer.append_key_value_metadata(KeyValue::new(METADATA_KEY.to_string(), json));
     // Writes the last row group and the footer.
-    let buf = writer.into_inner().map_err(parquet_err)?;
-    let file = buf.into_inner().map_err(|e| io_err(e.into_error()))?;
-    file.sync_all().map_err(io_err)?;
-    let bytes = file.metadata().map_err(io_err)?.len();
-    drop(file);
+    let mut data_file = writer.into_inner().map_err(parquet_err)?;
+    data_file.flush().map_err(io_err)?;
+    let bytes = std::fs::metadata(data_file.temp_path())
+        .map_err(io_err)?
+        .len();
 
     let sidecar_path = sidecar_target;
-    let (side_tmp, mut side_file) = TempFile::create_for(&sidecar_path)?;
-    let side_io = |source| DemosError::Io {
-        path: sidecar_path.clone(),
-        source,
-    };
     let mut pretty = serde_json::to_vec_pretty(&sidecar).expect("a sidecar serialises");
     pretty.push(b'\n');
-    side_file.write_all(&pretty).map_err(side_io)?;
-    side_file.sync_all().map_err(side_io)?;
-    drop(side_file);
-    data_tmp.persist(out)?;
-    side_tmp.persist(&sidecar_path)?;
+    // The sidecar last: a kill between the two leaves new data beside the old sidecar, which
+    // the reader refuses as a mismatch.
+    data_file.commit()?;
+    nearmiss_output::write(&sidecar_path, &pretty)?;
     Ok(CollectSummary {
         data_path: out.to_path_buf(),
         sidecar_path,

@@ -36,6 +36,9 @@ pub enum DemosError {
         #[source]
         source: std::io::Error,
     },
+    /// An output could not be written (or must not be replaced).
+    #[error(transparent)]
+    Write(#[from] nearmiss_output::OutputError),
     /// The Parquet library failed (on reading: the file is truncated, corrupt or not Parquet).
     #[error("{}: not a readable demonstrations Parquet file (truncated or corrupt?): {source}", path.display())]
     Parquet {

@@ -9,7 +9,6 @@
 //! sidecar (`FILE.parquet.json`) says which scenario, seed, mode and observation layout the
 //! rows come from.
 
-mod atomic;
 pub mod collect;
 mod error;
 pub mod read;

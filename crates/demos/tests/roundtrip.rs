@@ -350,12 +350,13 @@ fn a_failed_collection_leaves_the_old_files_and_no_temporaries() {
         Vec::<String>::new()
     );
 
-    // A missing directory is an I/O error and creates nothing.
+    // A missing directory is the user's error and creates nothing.
     let e = collect(&s, &c, None, &d.join("no/such/dir/x.parquet"), &|_| {}).unwrap_err();
-    assert!(matches!(e, DemosError::Io { .. }), "{e}");
+    assert!(matches!(e, DemosError::Write(_)), "{e}");
+    assert!(e.to_string().contains("no/such/dir"), "{e}");
     // A directory as the target is refused up front.
     let e = collect(&s, &c, None, &d, &|_| {}).unwrap_err();
-    assert!(matches!(e, DemosError::InvalidOptions(_)), "{e}");
+    assert!(e.to_string().contains("is a directory"), "{e}");
     std::fs::remove_dir_all(&d).unwrap();
 }
 

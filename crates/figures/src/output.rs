@@ -2,9 +2,7 @@
 
 use std::ffi::OsString;
 use std::fs;
-use std::io::Write;
 use std::path::{Path, PathBuf};
-use std::sync::atomic::{AtomicU64, Ordering};
 
 use plotters::coord::Shift;
 use plotters::prelude::*;
@@ -27,6 +25,9 @@ pub enum FigureError {
         #[source]
         source: std::io::Error,
     },
+    /// A file could not be written (or must not be replaced).
+    #[error(transparent)]
+    Write(#[from] nearmiss_output::OutputError),
     /// plotters reported an error while drawing (this is a bug in this crate or in plotters,
     /// not a problem with the data: odd data is drawn as "n/a" or left out).
     #[error("drawing figure {path:?} failed: {message}")]
@@ -106,8 +107,8 @@ pub(crate) fn save<F: Figure>(figure: &F, stem: &Path) -> Result<(), FigureError
             source,
         })?;
     }
-    write_atomic(&png_path, &png_bytes)?;
-    write_atomic(&svg_path, svg.as_bytes())?;
+    nearmiss_output::write(&png_path, &png_bytes)?;
+    nearmiss_output::write(&svg_path, svg.as_bytes())?;
     Ok(())
 }
 
@@ -141,42 +142,10 @@ fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>, png::EncodingError>
     Ok(out)
 }
 
-/// Write `bytes` to `path` through a temporary file in the same directory and a rename.
-pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FigureError> {
-    static COUNTER: AtomicU64 = AtomicU64::new(0);
-    let io_err = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| FigureError::Io { path, source }
-    };
-    let file_name = path
-        .file_name()
-        .ok_or_else(|| FigureError::BadStem(path.to_path_buf()))?;
-    let mut tmp_name = OsString::from(".");
-    tmp_name.push(file_name);
-    tmp_name.push(format!(
-        ".tmp-{}-{}",
-        std::process::id(),
-        COUNTER.fetch_add(1, Ordering::Relaxed)
-    ));
-    let tmp = path.with_file_name(tmp_name);
-    let result = (|| {
-        let mut file = fs::File::create_new(&tmp).map_err(io_err(&tmp))?;
-        file.write_all(bytes).map_err(io_err(&tmp))?;
-        file.sync_all().map_err(io_err(&tmp))?;
-        drop(file);
-        fs::rename(&tmp, path).map_err(io_err(path))
-    })();
-    if result.is_err() {
-        // Best effort: the temporary file may not exist if its creation failed.
-        let _ = fs::remove_file(&tmp);
-    }
-    result
-}
-
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;
-    use std::sync::atomic::AtomicUsize;
+    use std::sync::atomic::{AtomicUsize, Ordering};
 
     /// A fresh, empty directory under the system temp dir, removed on drop.
     pub(crate) struct TempDir(pub(crate) PathBuf);
@@ -244,25 +213,5 @@ pub(crate) mod tests {
             with_suffix(Path::new("a/.."), ".png"),
             Err(FigureError::BadStem(_))
         ));
-    }
-
-    #[test]
-    fn atomic_write_replaces_and_leaves_no_temp_file() {
-        let dir = TempDir::new("atomic");
-        let path = dir.0.join("x.txt");
-        write_atomic(&path, b"one").expect("first write");
-        write_atomic(&path, b"two").expect("second write");
-        assert_eq!(fs::read(&path).expect("read"), b"two");
-        let entries: Vec<_> = fs::read_dir(&dir.0).expect("dir").collect();
-        assert_eq!(entries.len(), 1);
-    }
-
-    #[test]
-    fn atomic_write_into_missing_directory_fails_cleanly() {
-        let dir = TempDir::new("missing");
-        let path = dir.0.join("no-such-dir").join("x.txt");
-        let err = write_atomic(&path, b"x").expect_err("must fail");
-        assert!(matches!(err, FigureError::Io { .. }), "{err}");
-        assert!(err.to_string().contains("no-such-dir"), "{err}");
     }
 }

@@ -7,8 +7,8 @@
 //! of every mode) and `checkpoints/` (for `--resume`).
 
 use nearmiss_learn::{
-    checkpoint::write_atomically, default_device, load_inference, train, Checkpointing, Dataset,
-    Heads, InferenceMlp, NetworkShape, Normalizer, Progress, TrainConfig, Trained,
+    default_device, load_inference, train, Checkpointing, Dataset, Heads, InferenceMlp,
+    NetworkShape, Normalizer, Progress, TrainConfig, Trained,
 };
 use nearmiss_scenarios::{Observation, Policy, Scenario};
 use nearmiss_sim::Control;
@@ -24,6 +24,9 @@ pub enum ModelError {
     /// Training failed.
     #[error(transparent)]
     Learn(#[from] nearmiss_learn::LearnError),
+    /// An output could not be written (or must not be replaced).
+    #[error(transparent)]
+    Write(#[from] nearmiss_output::OutputError),
     /// The data or the model does not fit the scenario.
     #[error("{path}: {message}")]
     Mismatch {
@@ -142,9 +145,20 @@ pub fn train_low_level(
         source,
     })?;
     let checkpoints = out.join("checkpoints");
+    // A resume must see the same scenario and data files, in the same order.
+    let mut provenance = nearmiss_learn::checkpoint::Provenance::default();
+    provenance.push("scenario", scenario.name());
+    provenance.push("branches", branches.to_string());
+    for (i, f) in files.iter().enumerate() {
+        provenance.push(
+            format!("data[{i}]"),
+            format!("{} demonstrations, fnv1a64 {}", f.mode, f.fnv1a64),
+        );
+    }
     let checkpointing = Checkpointing {
         dir: Some(&checkpoints),
         resume,
+        provenance: Some(&provenance),
     };
     let trained = train(
         ds,
@@ -185,7 +199,7 @@ pub fn train_low_level(
         nearmiss_version: env!("CARGO_PKG_VERSION").into(),
     };
     // Weights first, the card last: a directory with a card is complete.
-    write_atomically(&out.join("model.safetensors"), &trained.weights)?;
+    nearmiss_output::write(&out.join("model.safetensors"), &trained.weights)?;
     let mut csv = String::from("epoch,train_loss,validation_loss");
     for n in &names {
         csv.push_str(&format!(",validation_l1_{n}"));
@@ -201,8 +215,8 @@ pub fn train_low_level(
         }
         csv.push_str(&format!(",{},{}\n", e.seconds, e.samples_per_sec));
     }
-    write_atomically(&out.join("training.csv"), csv.as_bytes())?;
-    write_atomically(
+    nearmiss_output::write(&out.join("training.csv"), csv.as_bytes())?;
+    nearmiss_output::write(
         &out.join("model.json"),
         &serde_json::to_vec_pretty(&card).expect("serialisable"),
     )?;

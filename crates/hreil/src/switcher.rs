@@ -8,7 +8,6 @@
 
 use crate::high_level::{driving_vec_env, HighLevelError, ModeSet};
 use crate::low_level::ModelError;
-use nearmiss_learn::checkpoint::write_atomically;
 use nearmiss_learn::ppo::{self, PpoCheckpointing, PpoConfig, PpoPolicy, UpdateLog};
 use nearmiss_learn::LearnError;
 use nearmiss_scenarios::rng::fnv1a64;
@@ -88,6 +87,9 @@ pub enum SwitcherError {
     /// A model file is corrupt or does not fit.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// An output could not be written (or must not be replaced).
+    #[error(transparent)]
+    Write(#[from] nearmiss_output::OutputError),
 }
 
 fn mismatch(path: impl Into<String>, message: impl Into<String>) -> SwitcherError {
@@ -136,6 +138,24 @@ pub fn train_switcher(
         source,
     })?;
     let ck = out.join("checkpoints");
+    // A resume must train over the same scenario and the same modes.
+    let mut provenance = nearmiss_learn::checkpoint::Provenance::default();
+    provenance.push(
+        "scenario",
+        format!(
+            "{}, fnv1a64 {:016x}",
+            scenario.name(),
+            fnv1a64(scenario.source.as_bytes())
+        ),
+    );
+    provenance.push(
+        "modes",
+        match &low {
+            Some(d) => format!("learned, weights fnv1a64 {}", weights_hash(d)?),
+            None => "the rule-based experts (--experts)".into(),
+        },
+    );
+    provenance.push("decision steps", t_s.to_string());
     let mut csv = String::from(UpdateLog::CSV_HEADER);
     csv.push('\n');
     let mut on_update = on_update;
@@ -146,6 +166,7 @@ pub fn train_switcher(
             dir: Some(&ck),
             resume,
             every: 10,
+            provenance: Some(&provenance),
         },
         |u| on_update(u),
     )?;
@@ -153,7 +174,7 @@ pub fn train_switcher(
         csv.push_str(&u.csv_row());
         csv.push('\n');
     }
-    write_atomically(&out.join("training.csv"), csv.as_bytes())?;
+    nearmiss_output::write(&out.join("training.csv"), csv.as_bytes())?;
     let model = SwitcherModel {
         format: FORMAT.into(),
         scenario: scenario.name().into(),
@@ -174,7 +195,7 @@ pub fn train_switcher(
         policy: trained.policy,
     };
     let json = serde_json::to_vec_pretty(&model).unwrap_or_default();
-    write_atomically(&out.join("model.json"), &json)?;
+    nearmiss_output::write(&out.join("model.json"), &json)?;
     Ok(model)
 }
 

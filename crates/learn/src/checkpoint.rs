@@ -1,11 +1,10 @@
-//! Weights as safetensors bytes, training checkpoints, and atomic file writes.
+//! Weights as safetensors bytes, and training checkpoints.
 
 use crate::error::LearnError;
 use crate::imitation::{EpochLog, TrainConfig};
 use crate::network::{BranchedMlp, NetworkShape};
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
-use std::io::Write;
 use std::path::Path;
 
 /// The training state after an epoch.
@@ -27,6 +26,55 @@ pub struct Checkpoint {
     pub best_weights: Option<Vec<u8>>,
 }
 
+/// A run's provenance: what it trains on, as named fingerprints (e.g. `training data` → `12000 samples, sha256
+/// …`, `data[0]` → a file and its hash). A checkpoint records them and a resume must present the
+/// same, so that a run never continues on other data or another model.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Provenance(pub Vec<(String, String)>);
+
+impl Provenance {
+    /// Adds a named fingerprint.
+    pub fn push(&mut self, name: impl Into<String>, value: impl Into<String>) {
+        self.0.push((name.into(), value.into()));
+    }
+
+    /// Refuses `self` (this run's) where it differs from `recorded` (the checkpoint's), naming
+    /// each difference.
+    pub fn check_resume(&self, recorded: &Provenance, checkpoint: &Path) -> Result<(), LearnError> {
+        if self == recorded {
+            return Ok(());
+        }
+        let mut diffs = Vec::new();
+        for (name, was) in &recorded.0 {
+            match self.0.iter().find(|(n, _)| n == name) {
+                Some((_, now)) if now != was => diffs.push(format!("{name}: was {was}, now {now}")),
+                None => diffs.push(format!("{name}: was {was}, now absent")),
+                _ => {}
+            }
+        }
+        for (name, now) in &self.0 {
+            if !recorded.0.iter().any(|(n, _)| n == name) {
+                diffs.push(format!("{name}: absent before, now {now}"));
+            }
+        }
+        if diffs.is_empty() {
+            diffs.push("the same inputs in another order".into());
+        }
+        Err(LearnError::ResumeMismatch {
+            path: checkpoint.display().to_string(),
+            differences: diffs,
+        })
+    }
+}
+
+/// A file the metadata names, with its hash: metadata written last names the weights it goes
+/// with, so a checkpoint is consistent whatever moment a kill interrupts it.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+struct Named {
+    file: String,
+    sha256: String,
+}
+
 #[derive(Serialize, Deserialize)]
 struct CheckpointMeta {
     format: String,
@@ -37,16 +85,81 @@ struct CheckpointMeta {
     log: Vec<EpochLog>,
     shape: NetworkShape,
     config: TrainConfig,
+    provenance: Provenance,
+    weights: Named,
+    best_weights: Option<Named>,
 }
 
-const FORMAT: &str = "nearmiss-checkpoint-1";
+const FORMAT: &str = "nearmiss-checkpoint-2";
+const META_FILE: &str = "checkpoint.json";
 
 /// The network's weights as safetensors bytes.
 pub fn weights_bytes(net: &BranchedMlp) -> Result<Vec<u8>, LearnError> {
     let mut store = SafetensorsStore::from_bytes(None);
     net.save_into(&mut store)
         .map_err(|e| mismatch("<memory>", e))?;
-    store.get_bytes().map_err(|e| mismatch("<memory>", e))
+    let bytes = store.get_bytes().map_err(|e| mismatch("<memory>", e))?;
+    canonical_safetensors(&bytes)
+}
+
+/// The same safetensors file with its JSON header's keys sorted (burn writes its metadata map in
+/// hash order), so that equal weights give equal bytes and equal hashes. Tensor offsets are
+/// relative to the data section, which is unchanged.
+pub fn canonical_safetensors(bytes: &[u8]) -> Result<Vec<u8>, LearnError> {
+    let bad = |m: &str| mismatch("<safetensors>", m);
+    let n = bytes
+        .get(..8)
+        .map(|h| u64::from_le_bytes(h.try_into().expect("8 bytes")))
+        .ok_or_else(|| bad("shorter than its header length"))?;
+    let end = usize::try_from(n)
+        .ok()
+        .and_then(|n| n.checked_add(8))
+        .filter(|&e| e <= bytes.len())
+        .ok_or_else(|| bad("header length past the end"))?;
+    let header: serde_json::Value =
+        serde_json::from_slice(&bytes[8..end]).map_err(|e| bad(&e.to_string()))?;
+    let mut json = String::new();
+    write_sorted(&header, &mut json);
+    // Padded with spaces to a multiple of 8, as safetensors aligns its data.
+    while !json.len().is_multiple_of(8) {
+        json.push(' ');
+    }
+    let mut out = Vec::with_capacity(8 + json.len() + bytes.len() - end);
+    out.extend_from_slice(&(json.len() as u64).to_le_bytes());
+    out.extend_from_slice(json.as_bytes());
+    out.extend_from_slice(&bytes[end..]);
+    Ok(out)
+}
+
+/// Compact JSON with every object's keys in sorted order (whatever order `Map` keeps).
+fn write_sorted(v: &serde_json::Value, out: &mut String) {
+    match v {
+        serde_json::Value::Object(map) => {
+            let mut keys: Vec<&String> = map.keys().collect();
+            keys.sort();
+            out.push('{');
+            for (i, k) in keys.into_iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                out.push_str(&serde_json::Value::String(k.clone()).to_string());
+                out.push(':');
+                write_sorted(&map[k], out);
+            }
+            out.push('}');
+        }
+        serde_json::Value::Array(items) => {
+            out.push('[');
+            for (i, item) in items.iter().enumerate() {
+                if i > 0 {
+                    out.push(',');
+                }
+                write_sorted(item, out);
+            }
+            out.push(']');
+        }
+        leaf => out.push_str(&leaf.to_string()),
+    }
 }
 
 /// Loads safetensors bytes into `net` (of the right shape), refusing missing or misshapen
@@ -72,33 +185,6 @@ fn mismatch(path: &str, e: impl std::fmt::Display) -> LearnError {
     }
 }
 
-/// Writes `bytes` to `path` through a temporary file in the same directory and a rename.
-pub fn write_atomically(path: &Path, bytes: &[u8]) -> Result<(), LearnError> {
-    let io = |source| LearnError::Io {
-        path: path.display().to_string(),
-        source,
-    };
-    let dir = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
-    let tmp = dir.join(format!(".{name}.{}.tmp", std::process::id()));
-    let result = (|| {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-        std::fs::rename(&tmp, path)
-    })();
-    if result.is_err() {
-        let _ = std::fs::remove_file(&tmp);
-    }
-    result.map_err(io)
-}
-
 fn read(path: &Path) -> Result<Vec<u8>, LearnError> {
     std::fs::read(path).map_err(|source| LearnError::Io {
         path: path.display().to_string(),
@@ -106,23 +192,37 @@ fn read(path: &Path) -> Result<Vec<u8>, LearnError> {
     })
 }
 
-/// Saves the state after an epoch to `dir` (`checkpoint.json`, `checkpoint.safetensors`,
-/// `checkpoint-best.safetensors`); the metadata is written last, so a checkpoint is only ever
-/// seen whole.
+/// Saves the state after an epoch to `dir`: the weights as `weights-EPOCH.safetensors` (and
+/// the best as `best-EPOCH.safetensors`), then `checkpoint.json` naming them with their hashes,
+/// then removes the files it no longer names. Files a checkpoint names are never overwritten, so
+/// a kill at any moment leaves either the previous checkpoint or this one, whole.
 pub fn save(
     dir: &Path,
     c: &Checkpoint,
     shape: &NetworkShape,
     config: &TrainConfig,
+    provenance: &Provenance,
 ) -> Result<(), LearnError> {
     std::fs::create_dir_all(dir).map_err(|source| LearnError::Io {
         path: dir.display().to_string(),
         source,
     })?;
-    write_atomically(&dir.join("checkpoint.safetensors"), &c.weights)?;
-    if let Some(best) = &c.best_weights {
-        write_atomically(&dir.join("checkpoint-best.safetensors"), best)?;
-    }
+    let put = |file: String, bytes: &[u8]| -> Result<Named, LearnError> {
+        let sha256 = nearmiss_output::sha256(bytes);
+        let path = dir.join(&file);
+        // The same epoch saved again (a resume that trains nothing new) has the same name;
+        // replace it only if its content differs, which an interrupted save cannot cause.
+        let same = std::fs::read(&path).is_ok_and(|old| nearmiss_output::sha256(&old) == sha256);
+        if !same {
+            nearmiss_output::write(&path, bytes)?;
+        }
+        Ok(Named { file, sha256 })
+    };
+    let weights = put(format!("weights-{}.safetensors", c.epoch), &c.weights)?;
+    let best_weights = match &c.best_weights {
+        Some(best) => Some(put(format!("best-{}.safetensors", c.best_epoch), best)?),
+        None => None,
+    };
     let meta = CheckpointMeta {
         format: FORMAT.into(),
         epoch: c.epoch,
@@ -132,32 +232,55 @@ pub fn save(
         log: c.log.clone(),
         shape: shape.clone(),
         config: config.clone(),
+        provenance: provenance.clone(),
+        weights,
+        best_weights,
     };
     let json = serde_json::to_vec_pretty(&meta).expect("serialisable");
-    write_atomically(&dir.join("checkpoint.json"), &json)
+    nearmiss_output::write(&dir.join(META_FILE), &json)?;
+    // Only now are the previous epoch's files unreferenced.
+    let keep: Vec<&str> = std::iter::once(meta.weights.file.as_str())
+        .chain(meta.best_weights.as_ref().map(|b| b.file.as_str()))
+        .collect();
+    if let Ok(entries) = std::fs::read_dir(dir) {
+        for entry in entries.flatten() {
+            let name = entry.file_name().to_string_lossy().into_owned();
+            let ours = (name.starts_with("weights-") || name.starts_with("best-"))
+                && name.ends_with(".safetensors");
+            if ours && !keep.contains(&name.as_str()) {
+                let _ = std::fs::remove_file(entry.path());
+            }
+        }
+    }
+    Ok(())
 }
 
-/// Loads the checkpoint in `dir`, refusing one made for another network or configuration
-/// (`max_epochs` may differ: a run can be extended).
+/// Loads the checkpoint in `dir`, refusing one made for another network, configuration or
+/// inputs (`max_epochs` may differ: a run can be extended), and one whose weights do not match
+/// the hashes its metadata names.
 pub fn load(
     dir: &Path,
     shape: &NetworkShape,
     config: &TrainConfig,
+    provenance: &Provenance,
 ) -> Result<Checkpoint, LearnError> {
-    let meta_path = dir.join("checkpoint.json");
-    let meta: CheckpointMeta = serde_json::from_slice(&read(&meta_path)?).map_err(|e| {
-        mismatch(
-            &meta_path.display().to_string(),
-            format!("not a checkpoint: {e}"),
-        )
-    })?;
+    nearmiss_output::clean_stale(dir);
+    let meta_path = dir.join(META_FILE);
     let p = meta_path.display().to_string();
-    if meta.format != FORMAT {
+    let bytes = read(&meta_path)?;
+    let format = serde_json::from_slice::<serde_json::Value>(&bytes)
+        .ok()
+        .and_then(|v| v.get("format").and_then(|f| f.as_str()).map(str::to_owned));
+    if format.as_deref() != Some(FORMAT) {
         return Err(mismatch(
             &p,
-            format!("unknown checkpoint format {:?}", meta.format),
+            format!(
+                "checkpoint format {format:?}, this version reads {FORMAT:?} (start the run again without --resume)"
+            ),
         ));
     }
+    let meta: CheckpointMeta = serde_json::from_slice(&bytes)
+        .map_err(|e| mismatch(&p, format!("not a checkpoint: {e}")))?;
     if &meta.shape != shape {
         return Err(mismatch(
             &p,
@@ -174,18 +297,31 @@ pub fn load(
     if &same_run != config {
         return Err(mismatch(&p, "made with other training settings; resume with the same flags (only --epochs may change)"));
     }
-    let best = dir.join("checkpoint-best.safetensors");
+    provenance.check_resume(&meta.provenance, &meta_path)?;
+    let named = |n: &Named| -> Result<Vec<u8>, LearnError> {
+        let path = dir.join(&n.file);
+        if n.file.contains(['/', '\\']) {
+            return Err(mismatch(
+                &p,
+                format!("names a file outside the directory: {:?}", n.file),
+            ));
+        }
+        let bytes = read(&path)?;
+        if nearmiss_output::sha256(&bytes) != n.sha256 {
+            return Err(mismatch(
+                &path.display().to_string(),
+                "does not match the hash its checkpoint.json names (corrupt, or replaced); start the run again without --resume",
+            ));
+        }
+        Ok(bytes)
+    };
     Ok(Checkpoint {
         epoch: meta.epoch,
         best_loss: meta.best_loss,
         best_epoch: meta.best_epoch,
         since_best: meta.since_best,
         log: meta.log,
-        weights: read(&dir.join("checkpoint.safetensors"))?,
-        best_weights: if best.exists() {
-            Some(read(&best)?)
-        } else {
-            None
-        },
+        weights: named(&meta.weights)?,
+        best_weights: meta.best_weights.as_ref().map(named).transpose()?,
     })
 }

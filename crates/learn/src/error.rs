@@ -20,6 +20,17 @@ pub enum LearnError {
         /// The cause.
         source: std::io::Error,
     },
+    /// An output could not be written (or must not be replaced).
+    #[error(transparent)]
+    Write(#[from] nearmiss_output::OutputError),
+    /// `--resume` with other inputs than the run began with.
+    #[error("{path}: the run was made with other inputs; resume with the same inputs, or start a new run elsewhere without --resume:\n  {}", differences.join("\n  "))]
+    ResumeMismatch {
+        /// The checkpoint.
+        path: String,
+        /// Each input that differs, as "name: was X, now Y".
+        differences: Vec<String>,
+    },
     /// A model or checkpoint file is corrupt or does not fit.
     #[error("{path}: {message}")]
     Mismatch {

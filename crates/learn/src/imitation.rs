@@ -233,6 +233,24 @@ pub struct Checkpointing<'a> {
     /// Continue from the checkpoint in `dir`. The Adam moments restart; everything else —
     /// weights, epoch, best model, patience, log — is restored.
     pub resume: bool,
+    /// What the caller trains on (e.g. its data files and their hashes), recorded in the
+    /// checkpoint beside the training data's own fingerprint; a resume must present the same.
+    pub provenance: Option<&'a checkpoint::Provenance>,
+}
+
+/// The training samples' fingerprint: their number and the SHA-256 of every input, output,
+/// branch and group, in order (other or reordered data files give another).
+fn fingerprint(data: &Dataset) -> String {
+    let mut bytes = Vec::with_capacity((data.x.len() + data.y.len()) * 4 + data.len() * 9);
+    bytes.extend(data.x.iter().flat_map(|v| v.to_le_bytes()));
+    bytes.extend(data.y.iter().flat_map(|v| v.to_le_bytes()));
+    bytes.extend(data.branch.iter().copied());
+    bytes.extend(data.group.iter().flat_map(|g| g.to_le_bytes()));
+    format!(
+        "{} samples, sha256 {}",
+        data.len(),
+        nearmiss_output::sha256(&bytes)
+    )
 }
 
 /// Trains a network with the given heads on `data`.
@@ -291,10 +309,18 @@ pub fn train(
     let device = device.clone().autodiff();
     let mut net = BranchedMlp::new(&shape, config.seed, &device);
     let mut state = Checkpoint::default();
+    let provenance = match checkpoint_dir {
+        Some(_) => {
+            let mut p = checkpoints.provenance.cloned().unwrap_or_default();
+            p.push("training data", fingerprint(data));
+            p
+        }
+        None => checkpoint::Provenance::default(),
+    };
     if resume {
         let dir = checkpoint_dir
             .ok_or_else(|| LearnError::Data("--resume needs a checkpoint directory".into()))?;
-        state = checkpoint::load(dir, &shape, config)?;
+        state = checkpoint::load(dir, &shape, config, &provenance)?;
         net = checkpoint::weights_into(net, &state.weights)?;
     }
     let mut optim = AdamConfig::new().init();
@@ -430,7 +456,7 @@ pub fn train(
         state.epoch = epoch;
         state.weights = weights;
         if let Some(dir) = checkpoint_dir {
-            checkpoint::save(dir, &state, &shape, config)?;
+            checkpoint::save(dir, &state, &shape, config, &provenance)?;
         }
         if state.since_best >= config.patience {
             stopped_early = true;
@@ -529,7 +555,11 @@ mod tests {
             &heads,
             c,
             &Device::flex(),
-            Checkpointing { dir, resume },
+            Checkpointing {
+                dir,
+                resume,
+                provenance: None,
+            },
             |_| {},
         )
     }
@@ -591,8 +621,9 @@ mod tests {
             fit(&ds, &c, None, false).unwrap(),
             fit(&ds, &c, None, false).unwrap(),
         );
-        // (The safetensors bytes may order their header differently; the weights are equal.)
+        // Byte-identical files, not only equal weights (burn orders its header by hash).
         assert_eq!(a.model, b.model);
+        assert_eq!(a.weights, b.weights);
         assert_eq!(a.log.len(), b.log.len());
         assert_eq!(a.log[1].train_loss, b.log[1].train_loss);
     }
@@ -624,6 +655,112 @@ mod tests {
         };
         assert!(fit(&ds, &other, Some(&dir), true).is_err());
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn resume_refuses_other_or_reordered_data() {
+        let dir = std::env::temp_dir().join(format!("nearmiss-learn-other-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let two = TrainConfig {
+            max_epochs: 2,
+            patience: 100,
+            ..config()
+        };
+        fit(&toy(2000), &two, Some(&dir), false).unwrap();
+        let four = TrainConfig {
+            max_epochs: 4,
+            ..two
+        };
+        // Other data (more samples), and the same samples in another order.
+        let mut reordered = toy(2000);
+        reordered.x.swap(0, 2);
+        reordered.x.swap(1, 3);
+        reordered.y.swap(0, 1);
+        reordered.branch.swap(0, 1);
+        for ds in [toy(2400), reordered] {
+            let err = fit(&ds, &four, Some(&dir), true).unwrap_err();
+            assert!(matches!(err, LearnError::ResumeMismatch { .. }), "{err}");
+            assert!(
+                err.to_string().contains("training data: was 2000 samples"),
+                "{err}"
+            );
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn checkpoints_are_whole_whatever_a_kill_interrupts() {
+        let dir = std::env::temp_dir().join(format!("nearmiss-learn-torn-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let ds = toy(2000);
+        let two = TrainConfig {
+            max_epochs: 2,
+            patience: 100,
+            ..config()
+        };
+        fit(&ds, &two, Some(&dir), false).unwrap();
+        let names = |dir: &Path| {
+            let mut n: Vec<String> = std::fs::read_dir(dir)
+                .unwrap()
+                .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+                .collect();
+            n.sort();
+            n
+        };
+        let files = names(&dir);
+        assert!(
+            files.contains(&"weights-2.safetensors".to_string()),
+            "{files:?}"
+        );
+        assert!(
+            !files.contains(&"weights-1.safetensors".to_string()),
+            "{files:?}"
+        );
+        // A kill after the next epoch's weights but before its metadata: the directory holds
+        // epoch 3's weights beside epoch 2's metadata, and a resume continues from epoch 2.
+        let mut bytes = std::fs::read(dir.join("weights-2.safetensors")).unwrap();
+        std::fs::write(dir.join("weights-3.safetensors"), &bytes).unwrap();
+        let three = TrainConfig {
+            max_epochs: 3,
+            ..two.clone()
+        };
+        let resumed = fit(&ds, &three, Some(&dir), true).unwrap();
+        assert_eq!(resumed.log.len(), 3);
+        // Weights that do not match the hash the metadata names are refused.
+        let last = bytes.len() - 1;
+        bytes[last] ^= 0x55;
+        std::fs::write(dir.join("weights-3.safetensors"), &bytes).unwrap();
+        let four = TrainConfig {
+            max_epochs: 4,
+            ..two
+        };
+        let err = fit(&ds, &four, Some(&dir), true).unwrap_err();
+        assert!(err.to_string().contains("does not match the hash"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn equal_weights_give_equal_bytes() {
+        let shape = NetworkShape {
+            inputs: 3,
+            trunk_hidden: 4,
+            branch_hidden: 4,
+            branches: 2,
+            output_low: vec![-1.0, -1.0],
+            output_high: vec![1.0, 1.0],
+        };
+        let net = BranchedMlp::new(&shape, 7, &Device::flex());
+        let first = checkpoint::weights_bytes(&net).unwrap();
+        // burn keeps its header in a HashMap (a new random order per map): many saves.
+        for _ in 0..16 {
+            assert_eq!(checkpoint::weights_bytes(&net).unwrap(), first);
+        }
+        let n = u64::from_le_bytes(first[..8].try_into().unwrap()) as usize;
+        assert_eq!(n % 8, 0);
+        let header: serde_json::Value = serde_json::from_slice(&first[8..8 + n]).unwrap();
+        assert!(header.is_object());
+        // And they load.
+        checkpoint::weights_into(BranchedMlp::new(&shape, 0, &Device::flex()), &first).unwrap();
     }
 
     #[test]

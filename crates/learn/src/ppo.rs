@@ -23,7 +23,6 @@
 use crate::actor_critic::{
     clip_global_norm, ActorCritic, Adam, LayerSlot, LossCoefficients, Minibatch, Workspace,
 };
-use crate::checkpoint::write_atomically;
 use crate::error::LearnError;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -467,6 +466,9 @@ pub struct PpoCheckpointing<'a> {
     pub resume: bool,
     /// Checkpoint every this many updates (0: only at the end).
     pub every: usize,
+    /// What the environments are made of (scenario, low-level model, …), recorded in the
+    /// checkpoint; a resume must present the same.
+    pub provenance: Option<&'a crate::checkpoint::Provenance>,
 }
 
 /// Everything a resumed run needs, in one file (so it is only ever seen whole).
@@ -476,6 +478,7 @@ struct PpoCheckpoint {
     config: PpoConfig,
     inputs: usize,
     actions: usize,
+    provenance: crate::checkpoint::Provenance,
     update: usize,
     global_step: u64,
     /// The environments' next fresh episode: a resumed run continues the count, so it never
@@ -488,8 +491,8 @@ struct PpoCheckpoint {
 }
 
 /// Version 1 kept burn's weights beside the metadata; version 2 is one JSON file.
-/// Version 3 added the episode counter.
-const CHECKPOINT_FORMAT: &str = "nearmiss-ppo-checkpoint-3";
+/// Version 3 added the episode counter, version 4 the provenance.
+const CHECKPOINT_FORMAT: &str = "nearmiss-ppo-checkpoint-4";
 const CHECKPOINT_FILE: &str = "ppo-checkpoint.json";
 
 /// The result of training.
@@ -512,7 +515,7 @@ fn save_checkpoint(dir: &Path, checkpoint: &PpoCheckpoint) -> Result<(), LearnEr
     std::fs::create_dir_all(dir).map_err(io_err(dir))?;
     // Floats print in their shortest round-tripping form: a resumed network is bit-identical.
     let json = serde_json::to_vec(checkpoint).map_err(|e| LearnError::Data(e.to_string()))?;
-    write_atomically(&dir.join(CHECKPOINT_FILE), &json)
+    Ok(nearmiss_output::write(&dir.join(CHECKPOINT_FILE), &json)?)
 }
 
 fn load_checkpoint(
@@ -520,7 +523,9 @@ fn load_checkpoint(
     config: &PpoConfig,
     inputs: usize,
     actions: usize,
+    provenance: &crate::checkpoint::Provenance,
 ) -> Result<PpoCheckpoint, LearnError> {
+    nearmiss_output::clean_stale(dir);
     let path = dir.join(CHECKPOINT_FILE);
     let p = path.display().to_string();
     let bytes = std::fs::read(&path).map_err(io_err(&path))?;
@@ -547,6 +552,7 @@ fn load_checkpoint(
             ck.inputs, ck.actions
         )));
     }
+    provenance.check_resume(&ck.provenance, &path)?;
     let mut same = ck.config.clone();
     same.total_timesteps = config.total_timesteps;
     if &same != config {
@@ -598,11 +604,12 @@ pub fn train<E: DiscreteVecEnv>(
     let mut first_update = 1;
     let mut global_step = 0u64;
     let mut first_episode = 0u64;
+    let provenance = checkpoints.provenance.cloned().unwrap_or_default();
     if checkpoints.resume {
         let dir = checkpoints
             .dir
             .ok_or_else(|| LearnError::Data("resuming needs a checkpoint directory".into()))?;
-        let ck = load_checkpoint(dir, config, d, na)?;
+        let ck = load_checkpoint(dir, config, d, na, &provenance)?;
         net = ck.network;
         optim = ck.optimizer;
         normalizer = ck.normalizer;
@@ -847,6 +854,7 @@ pub fn train<E: DiscreteVecEnv>(
                     config: config.clone(),
                     inputs: d,
                     actions: na,
+                    provenance: provenance.clone(),
                     update,
                     global_step,
                     next_episode: env.next_episode(),
@@ -992,10 +1000,13 @@ mod tests {
             total_timesteps: 4 * 64 * 2,
             ..config()
         };
+        let mut made_of = crate::checkpoint::Provenance::default();
+        made_of.push("low-level model", "models/a sha256 01");
         let ck = PpoCheckpointing {
             dir: Some(&dir),
             resume: false,
             every: 1,
+            provenance: Some(&made_of),
         };
         let mut env = Bandit::new(4);
         train(&mut env, &c, ck, |_| {}).unwrap();
@@ -1026,6 +1037,25 @@ mod tests {
         )
         .unwrap_err();
         assert!(err.to_string().contains("hyperparameters"), "{err}");
+        // Resuming over other environments (another low-level model) is refused, naming it.
+        let mut other_model = crate::checkpoint::Provenance::default();
+        other_model.push("low-level model", "models/b sha256 02");
+        let err = train(
+            &mut env,
+            &longer,
+            PpoCheckpointing {
+                resume: true,
+                provenance: Some(&other_model),
+                ..ck
+            },
+            |_| {},
+        )
+        .unwrap_err();
+        let msg = err.to_string();
+        assert!(
+            msg.contains("low-level model: was models/a sha256 01, now models/b sha256 02"),
+            "{msg}"
+        );
         let _ = std::fs::remove_dir_all(&dir);
     }
 

@@ -6,7 +6,6 @@ use crate::claims::{spread, tally, Spread, Verdict, VerdictCounts};
 use crate::config::StudyConfig;
 use crate::pipeline::{io, run_study, ScenarioOutcome, StudyError, StudyEvent, StudyOutcome};
 use crate::report::{mode_checks, verdict_mark};
-use nearmiss_learn::checkpoint::write_atomically;
 use serde::Serialize;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -306,7 +305,7 @@ pub fn run_seeds(
             )));
         }
         std::fs::create_dir_all(out).map_err(io(out))?;
-        write_atomically(
+        nearmiss_output::write(
             &path,
             &serde_json::to_vec_pretty(&manifest).unwrap_or_default(),
         )?;
@@ -324,11 +323,11 @@ pub fn run_seeds(
         })?);
     }
     let summary = summarise(seeds, &outcomes);
-    write_atomically(
+    nearmiss_output::write(
         &out.join("summary.json"),
         &serde_json::to_vec_pretty(&summary).unwrap_or_default(),
     )?;
-    write_atomically(
+    nearmiss_output::write(
         &out.join("summary.md"),
         summary_markdown(base, &summary).as_bytes(),
     )?;

@@ -26,7 +26,6 @@ use nearmiss_demos::{collect, CollectConfig, Driver};
 use nearmiss_hreil::evaluation::{self, EvalConfig, MethodResult, MethodSummary, Models};
 use nearmiss_hreil::low_level::{LowLevelModel, ModelError};
 use nearmiss_hreil::switcher::{run_paths, train_switcher, SwitcherError};
-use nearmiss_learn::checkpoint::write_atomically;
 use nearmiss_learn::LearnError;
 use nearmiss_scenarios::policy::SteeringNoise;
 use nearmiss_scenarios::seeds::Purpose;
@@ -145,6 +144,9 @@ pub enum StudyError {
     /// From a figure.
     #[error(transparent)]
     Figure(#[from] nearmiss_figures::FigureError),
+    /// An output could not be written (or must not be replaced).
+    #[error(transparent)]
+    Write(#[from] nearmiss_output::OutputError),
 }
 
 pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StudyError + '_ {
@@ -272,6 +274,8 @@ fn prepare_output(out: &Path, config: &StudyConfig, resume: bool) -> Result<(), 
                 cfg_path.display()
             )));
         }
+        // What a killed run left half-written.
+        nearmiss_output::clean_stale(out);
         return Ok(());
     }
     if out.exists() && std::fs::read_dir(out).map_err(io(out))?.next().is_some() {
@@ -281,7 +285,7 @@ fn prepare_output(out: &Path, config: &StudyConfig, resume: bool) -> Result<(), 
         )));
     }
     std::fs::create_dir_all(out).map_err(io(out))?;
-    write_atomically(&cfg_path, &json)?;
+    nearmiss_output::write(&cfg_path, &json)?;
     Ok(())
 }
 
@@ -517,7 +521,7 @@ impl ScenarioRun<'_> {
                 }
                 let chosen = run_dir(best as u32);
                 copy_dir(&chosen, &hreil)?;
-                write_atomically(
+                nearmiss_output::write(
                     &models.join("hreil-selection.json"),
                     &serde_json::to_vec_pretty(&doc).unwrap_or_default(),
                 )?;
@@ -555,7 +559,7 @@ impl ScenarioRun<'_> {
                 "methods": summaries(&me.results),
                 "experts": summaries(&me.experts),
             });
-            write_atomically(
+            nearmiss_output::write(
                 &eval_dir.join("results.json"),
                 &serde_json::to_vec_pretty(&doc).unwrap_or_default(),
             )?;
@@ -618,7 +622,7 @@ fn copy_dir(from: &Path, to: &Path) -> Result<(), StudyError> {
             copy_dir(&p, &target)?;
         } else {
             let bytes = std::fs::read(&p).map_err(io(&p))?;
-            write_atomically(&target, &bytes)?;
+            nearmiss_output::write(&target, &bytes)?;
         }
     }
     Ok(())

@@ -5,7 +5,6 @@ use crate::config::StudyConfig;
 use crate::modes::{check_modes, ModeCheck, COLLISION_BOUND, TIME_BOUND};
 use crate::pipeline::{summaries, ScenarioOutcome, StudyError, StudyOutcome};
 use nearmiss_hreil::evaluation;
-use nearmiss_learn::checkpoint::write_atomically;
 use std::path::Path;
 
 /// The verdict as the report writes it.
@@ -76,7 +75,7 @@ pub fn write_results(
         "seconds": outcome.seconds,
         "nearmiss_version": env!("CARGO_PKG_VERSION"),
     });
-    write_atomically(
+    nearmiss_output::write(
         &out.join("results.json"),
         &serde_json::to_vec_pretty(&doc).unwrap_or_default(),
     )?;
@@ -220,6 +219,6 @@ pub fn write_report(
     r.push_str("\n## Configuration\n\n```json\n");
     r.push_str(&serde_json::to_string_pretty(config).unwrap_or_default());
     r.push_str("\n```\n");
-    write_atomically(&out.join("report.md"), r.as_bytes())?;
+    nearmiss_output::write(&out.join("report.md"), r.as_bytes())?;
     Ok(())
 }

@@ -139,6 +139,25 @@ pub fn run(args: Args) -> Result<()> {
         decision_steps: None,
         record: 0,
     };
+    let out = args.out.clone().or_else(|| {
+        args.run.as_ref().map(|r| {
+            let own = r.join("eval").join("results.json");
+            if own.exists() && !args.overwrite {
+                r.join("eval").join(format!("results-seed-{seed}.json"))
+            } else {
+                own
+            }
+        })
+    });
+    // Before the evaluation, so that a bad --out fails at once.
+    if let Some(path) = &out {
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+            std::fs::create_dir_all(dir).map_err(|e| {
+                anyhow::Error::new(e).context(format!("creating {}", dir.display()))
+            })?;
+        }
+        nearmiss_output::check_writable(path)?;
+    }
     let start = std::time::Instant::now();
     let results = evaluation::evaluate(&scenario, &models, &methods, &config)?;
     let secs = start.elapsed().as_secs_f64();
@@ -159,20 +178,7 @@ pub fn run(args: Args) -> Result<()> {
         "methods": summaries,
     });
     let text = serde_json::to_string_pretty(&doc)?;
-    let out = args.out.clone().or_else(|| {
-        args.run.as_ref().map(|r| {
-            let own = r.join("eval").join("results.json");
-            if own.exists() && !args.overwrite {
-                r.join("eval").join(format!("results-seed-{seed}.json"))
-            } else {
-                own
-            }
-        })
-    });
     if let Some(path) = &out {
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)?;
-        }
         write_atomically(path, text.as_bytes())?;
     }
     if args.json {

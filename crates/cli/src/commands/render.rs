@@ -65,6 +65,7 @@ pub fn run(args: Args) -> Result<()> {
             args.out.display()
         ),
     };
+    nearmiss_output::check_writable(&args.out)?;
     if !(args.ppm.is_finite() && args.ppm > 0.0) {
         user_bail!("--ppm must be a positive number, got {}", args.ppm);
     }

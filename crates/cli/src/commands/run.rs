@@ -77,6 +77,9 @@ pub fn run(args: Args) -> Result<()> {
     }
     let choice = SettingChoice::from(args.setting);
     let make = || source.make();
+    if let Some(path) = &args.render {
+        nearmiss_output::check_writable(path)?;
+    }
     let start = std::time::Instant::now();
     let episodes = run_episodes(&scenario, make, choice, args.seed, args.episodes)?;
     let wall = start.elapsed().as_secs_f64();
