@@ -39,6 +39,7 @@ pub fn env_error(e: EnvError) -> PyErr {
             "{e}: actions must be numbers [steering, acceleration]"
         )),
         EnvError::EpisodeOver => ResetNeeded::new_err(e.to_string()),
+        EnvError::Sim(_) => PyValueError::new_err(e.to_string()),
     }
 }
 

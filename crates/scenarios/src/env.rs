@@ -106,6 +106,21 @@ pub enum EnvError {
     /// `step` before `reset`, or after the episode ended.
     #[error("step called on a finished episode; call reset first")]
     EpisodeOver,
+    /// The simulator refused a control (an ado policy computed a non-finite one).
+    #[error(transparent)]
+    Sim(#[from] nearmiss_sim::SimError),
+}
+
+impl EnvError {
+    /// Whether the caller caused it: a NaN action or a step on a finished episode is the
+    /// caller's mistake; a non-finite ado control comes from the scenario's numbers, which
+    /// the user wrote.
+    pub fn is_user_error(&self) -> bool {
+        match self {
+            EnvError::NanAction { .. } | EnvError::EpisodeOver => true,
+            EnvError::Sim(e) => e.is_user_error(),
+        }
+    }
 }
 
 struct VehicleSlot {
@@ -266,15 +281,10 @@ impl Env {
         let heading = e.heading.get();
         let shift =
             Point::from_angle(heading) * uniform(&mut key.stream(Process::EgoStart), e.start_noise);
-        self.ego = world.add(
-            Entity::car(
-                Point::new(e.start[0].get(), e.start[1].get()) + shift,
-                heading,
-            )
-            .with_color(Color::EGO)
-            .with_speed_limits(e.min_speed.get(), e.max_speed.get())
-            .with_speed(e.speed.get()),
-        );
+        self.ego = world.add(ego_entity(
+            e,
+            Point::new(e.start[0].get(), e.start[1].get()) + shift,
+        ));
         for (i, (slot, v)) in self.vehicles.iter_mut().zip(&spec.vehicles).enumerate() {
             slot.policy_rng = key.step_stream(Process::Ado(i));
             slot.noise_rng = key.step_stream(Process::Noise(i));
@@ -293,26 +303,7 @@ impl Env {
             let start = Point::new(v.start[0].get(), v.start[1].get())
                 + Point::from_angle(h)
                     * uniform(&mut key.stream(Process::VehicleStart(i)), v.start_noise);
-            let mut ent = match v.kind {
-                VehicleKind::Car => Entity::car(start, h),
-                VehicleKind::Truck => {
-                    let size = v.size.map_or(Point::new(10.0, 3.0), |s| {
-                        Point::new(s[0].get(), s[1].get())
-                    });
-                    Entity::truck(start, h, size)
-                }
-            };
-            if let (VehicleKind::Car, Some(s)) = (v.kind, v.size) {
-                ent.body = nearmiss_sim::Body::Rectangle {
-                    size: Point::new(s[0].get(), s[1].get()),
-                };
-            }
-            if let Some(c) = v.color {
-                ent.color = c.0;
-            }
-            ent = ent
-                .with_speed_limits(v.min_speed.get(), v.max_speed.get())
-                .with_speed(v.speed.get());
+            let ent = vehicle_entity(v, start);
             slot.controller
                 .reset(&mut key.stream(Process::AdoEpisode(i)), v.speed.get());
             slot.id = Some(world.add(ent));
@@ -364,7 +355,7 @@ impl Env {
                 .acceleration
                 .clamp(b.acceleration.lo, b.acceleration.hi),
         );
-        self.world.set_control(self.ego, control);
+        self.world.set_control(self.ego, control)?;
         let dt = self.world.dt;
         let step = u64::from(self.steps);
         for slot in &mut self.vehicles {
@@ -375,7 +366,7 @@ impl Env {
                     dt,
                     slot.policy_rng.at(step),
                 );
-                self.world.set_control(id, c);
+                self.world.set_control(id, c)?;
             }
         }
         self.world.tick();
@@ -459,7 +450,39 @@ impl Env {
     }
 }
 
-fn static_entity(s: &StaticSpec) -> Entity {
+/// The ego car at `start` (its spec's start, shifted by its start noise).
+pub(crate) fn ego_entity(e: &crate::spec::EgoSpec, start: Point) -> Entity {
+    Entity::car(start, e.heading.get())
+        .with_color(Color::EGO)
+        .with_speed_limits(e.min_speed.get(), e.max_speed.get())
+        .with_speed(e.speed.get())
+}
+
+/// Vehicle `v` at `start` (its spec's start, shifted by its start noise).
+pub(crate) fn vehicle_entity(v: &crate::spec::VehicleSpec, start: Point) -> Entity {
+    let h = v.heading.get();
+    let mut ent = match v.kind {
+        VehicleKind::Car => Entity::car(start, h),
+        VehicleKind::Truck => {
+            let size = v.size.map_or(Point::new(10.0, 3.0), |s| {
+                Point::new(s[0].get(), s[1].get())
+            });
+            Entity::truck(start, h, size)
+        }
+    };
+    if let (VehicleKind::Car, Some(s)) = (v.kind, v.size) {
+        ent.body = nearmiss_sim::Body::Rectangle {
+            size: Point::new(s[0].get(), s[1].get()),
+        };
+    }
+    if let Some(c) = v.color {
+        ent.color = c.0;
+    }
+    ent.with_speed_limits(v.min_speed.get(), v.max_speed.get())
+        .with_speed(v.speed.get())
+}
+
+pub(crate) fn static_entity(s: &StaticSpec) -> Entity {
     let pt = |c: &[crate::spec::Finite; 2]| Point::new(c[0].get(), c[1].get());
     let sz = |c: &[crate::spec::Positive; 2]| Point::new(c[0].get(), c[1].get());
     let (mut e, color) = match s {

@@ -51,8 +51,13 @@ impl BenchWorld {
                 .with_speed(8.0)
                 .with_speed_limits(0.0, 10.0),
         );
-        world.set_control(ego, Control::new(0.0, 1.0));
-        world.set_control(lead, Control::new(0.0, 0.5));
+        // Constant controls: finite.
+        world
+            .set_control(ego, Control::new(0.0, 1.0))
+            .expect("finite");
+        world
+            .set_control(lead, Control::new(0.0, 0.5))
+            .expect("finite");
         Self {
             world,
             ego,
@@ -83,8 +88,10 @@ impl BenchWorld {
                 let e = self.world.get(id);
                 let u = e.motion.map_or(0.0, |m| m.control.acceleration);
                 let steer = -0.1 * (target_x - e.center().x) - (e.heading() - FRAC_PI_2);
+                // Clamped steering and a held (finite) acceleration.
                 self.world
-                    .set_control(id, Control::new(steer.clamp(-0.05, 0.05), u));
+                    .set_control(id, Control::new(steer.clamp(-0.05, 0.05), u))
+                    .expect("finite");
             }
         }
         self.steps += 1;

@@ -57,7 +57,12 @@ pub fn cross_traffic() -> Demo {
             .with_speed_limits(0.0, 20.0),
     );
     let ado = world.add(Entity::car(Point::new(105.0, 90.0), PI).with_speed(8.0));
-    world.set_control(ego, Control::new(0.0, 1.5));
-    world.set_control(ado, Control::new(0.0, 0.06));
+    // Constant controls: finite.
+    world
+        .set_control(ego, Control::new(0.0, 1.5))
+        .expect("finite");
+    world
+        .set_control(ado, Control::new(0.0, 0.06))
+        .expect("finite");
     Demo { world, ego, ado }
 }

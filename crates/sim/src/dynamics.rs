@@ -4,6 +4,7 @@
 //! trajectory agrees with CARLO's to rounding; `tests/carlo_reference.rs` checks 1e-9 over
 //! 200-step trajectories against reference values computed with numpy.
 
+use crate::error::SimError;
 use crate::geometry::Point;
 use std::f64::consts::TAU;
 
@@ -35,6 +36,21 @@ impl Control {
         Self {
             steering,
             acceleration,
+        }
+    }
+
+    /// The control itself if both components are finite.
+    ///
+    /// # Errors
+    /// [`SimError::NonFiniteControl`] otherwise.
+    pub fn checked(self) -> Result<Self, SimError> {
+        if self.steering.is_finite() && self.acceleration.is_finite() {
+            Ok(self)
+        } else {
+            Err(SimError::NonFiniteControl {
+                steering: self.steering,
+                acceleration: self.acceleration,
+            })
         }
     }
 }

@@ -12,7 +12,7 @@
 //! use nearmiss_sim::{Control, Entity, Point, World};
 //! let mut world = World::new(0.1, 40.0, 120.0);
 //! let ego = world.add(Entity::car(Point::new(22.0, 10.0), std::f64::consts::FRAC_PI_2).with_speed(10.0));
-//! world.set_control(ego, Control::new(0.0, 1.0));
+//! world.set_control(ego, Control::new(0.0, 1.0)).unwrap();
 //! world.tick();
 //! assert!(world.get(ego).center().y > 10.0);
 //! ```
@@ -22,6 +22,7 @@ pub mod color;
 pub mod demo;
 pub mod dynamics;
 pub mod entity;
+pub mod error;
 pub mod geometry;
 pub mod render;
 pub mod world;
@@ -29,5 +30,6 @@ pub mod world;
 pub use color::Color;
 pub use dynamics::{Control, DynamicsModel, Motion, Pose};
 pub use entity::{Body, Entity, EntityKind};
+pub use error::{io_is_user_error, SimError};
 pub use geometry::{Point, Shape};
 pub use world::{EntityId, FieldOfView, World};

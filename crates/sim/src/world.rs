@@ -2,6 +2,7 @@
 
 use crate::dynamics::Control;
 use crate::entity::Entity;
+use crate::error::SimError;
 use crate::geometry::{self, Point, Segment};
 
 /// Index of an entity in its [`World`], returned by [`World::add`].
@@ -83,11 +84,17 @@ impl World {
     }
 
     /// Sets the control of a movable entity (ignored for static ones).
+    ///
+    /// # Errors
+    /// A NaN or infinite component is refused (the entity keeps its control): one tick
+    /// would make its state NaN.
     #[inline]
-    pub fn set_control(&mut self, id: EntityId, control: Control) {
+    pub fn set_control(&mut self, id: EntityId, control: Control) -> Result<(), SimError> {
+        let control = control.checked()?;
         if let Some(m) = &mut self.entities[id.0].motion {
             m.control = control;
         }
+        Ok(())
     }
 
     /// Advances every movable entity by `dt` under its held control; `t += dt`.
@@ -330,8 +337,8 @@ mod tests {
             Point::new(50.0, 50.0),
             Point::new(5.0, 5.0),
         ));
-        w.set_control(car, Control::new(0.0, 0.06));
-        w.set_control(house, Control::new(1.0, 1.0));
+        w.set_control(car, Control::new(0.0, 0.06)).unwrap();
+        w.set_control(house, Control::new(1.0, 1.0)).unwrap();
         for _ in 0..10 {
             w.tick();
         }
@@ -340,5 +347,25 @@ mod tests {
         assert_eq!(w.get(house).center(), Point::new(50.0, 50.0));
         assert!((w.t - 1.0).abs() < 1e-12);
         assert!(w.contains(car));
+    }
+
+    #[test]
+    fn non_finite_controls_are_refused_and_the_state_stays_finite() {
+        let mut w = World::new(0.1, 100.0, 100.0);
+        let car = w.add(Entity::car(Point::new(10.0, 10.0), 0.0).with_speed(5.0));
+        w.set_control(car, Control::new(0.1, 1.0)).unwrap();
+        for bad in [
+            Control::new(f64::INFINITY, 0.0),
+            Control::new(0.0, f64::NEG_INFINITY),
+            Control::new(f64::NAN, 0.0),
+        ] {
+            let e = w.set_control(car, bad).unwrap_err();
+            assert!(e.is_user_error());
+            assert!(e.to_string().contains("must be finite"), "{e}");
+        }
+        assert_eq!(w.get(car).motion.unwrap().control, Control::new(0.1, 1.0));
+        w.tick();
+        let e = w.get(car);
+        assert!(e.center().x.is_finite() && e.speed().is_finite());
     }
 }

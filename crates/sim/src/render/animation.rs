@@ -236,7 +236,7 @@ mod tests {
     #[test]
     fn three_frames_roundtrip() {
         let (mut w, ego) = street();
-        w.set_control(ego, Control::new(0.0, 0.0));
+        w.set_control(ego, Control::new(0.0, 0.0)).unwrap();
         let mut rec = GifRecorder::new(RenderOptions::default(), 10);
         let mut ys = Vec::new();
         for _ in 0..3 {

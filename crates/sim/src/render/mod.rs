@@ -110,6 +110,20 @@ pub enum RenderError {
     NoFrames,
 }
 
+impl RenderError {
+    /// Whether the caller's input caused the error (exit 2): a scale, a world or frames that
+    /// cannot be drawn. Encoder failures and finishing an empty GIF are ours (exit 1).
+    pub fn is_user_error(&self) -> bool {
+        match self {
+            RenderError::InvalidScale(_)
+            | RenderError::InvalidWorldSize { .. }
+            | RenderError::ImageTooLarge { .. }
+            | RenderError::FrameSizeChanged { .. } => true,
+            RenderError::Png(_) | RenderError::Gif(_) | RenderError::NoFrames => false,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
