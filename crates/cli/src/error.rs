@@ -1,9 +1,15 @@
-//! Exit codes: 2 for a user's mistake (bad flag value, bad file), 1 for an internal failure.
-//! Neither prints a Rust backtrace.
+//! Exit codes: 2 for a user's mistake (bad flag value, bad file, unusable output path), 1 for
+//! an internal failure (a bug, a full disk). Neither prints a Rust backtrace.
+//!
+//! The code is chosen by the error's type, not at the call site: [`report`] walks the error's
+//! chain and asks the first typed error it recognises — a CLI-level [`UserError`], one of the
+//! libraries' error enums (each knows with `is_user_error` whether it is the user's), or a bare
+//! I/O error — so a library error keeps its own message and causes all the way to the user.
+//! (Figure errors reach the binary only inside a `StudyError`, which asks them.)
 
 use std::process::ExitCode;
 
-/// An error caused by the user's input; reported with exit code 2.
+/// An error caused by the user's input, found by the CLI itself; reported with exit code 2.
 #[derive(Debug)]
 pub struct UserError(pub String);
 
@@ -23,20 +29,65 @@ macro_rules! user_bail {
     };
 }
 
+/// Whether one error of the chain is the user's: `Some` if its type is one this binary knows.
+fn classify(cause: &(dyn std::error::Error + 'static)) -> Option<bool> {
+    macro_rules! typed {
+        ($($t:ty),* $(,)?) => {
+            $(if let Some(e) = cause.downcast_ref::<$t>() {
+                return Some(e.is_user_error());
+            })*
+        };
+    }
+    if cause.downcast_ref::<UserError>().is_some() {
+        return Some(true);
+    }
+    typed!(
+        nearmiss_sim::SimError,
+        nearmiss_sim::render::RenderError,
+        nearmiss_scenarios::SpecError,
+        nearmiss_scenarios::EnvError,
+        nearmiss_scenarios::PolicyNameError,
+        nearmiss_demos::DemosError,
+        nearmiss_learn::LearnError,
+        nearmiss_hreil::ModelError,
+        nearmiss_hreil::PolicyError,
+        nearmiss_hreil::high_level::HighLevelError,
+        nearmiss_hreil::evaluation::EvalError,
+        nearmiss_hreil::switcher::SwitcherError,
+        nearmiss_study::StudyError,
+        nearmiss_study::imitation::ImitationError,
+    );
+    if let Some(io) = cause.downcast_ref::<std::io::Error>() {
+        return Some(nearmiss_sim::io_is_user_error(io));
+    }
+    None
+}
+
+/// The exit code for `e`: the outermost recognised error decides (it knows its causes);
+/// anything unrecognised is internal.
+pub fn exit_code(e: &anyhow::Error) -> u8 {
+    match e.chain().find_map(classify) {
+        Some(true) => 2,
+        _ => 1,
+    }
+}
+
 /// Prints the error chain and picks the exit code.
 pub fn report(e: &anyhow::Error) -> ExitCode {
     if is_broken_pipe(e) {
         return ExitCode::SUCCESS;
     }
-    eprintln!("error: {e}");
+    let mut said = e.to_string();
+    eprintln!("error: {said}");
     for cause in e.chain().skip(1) {
-        eprintln!("  caused by: {cause}");
+        // Typed errors often quote their cause already ("PATH: Permission denied"): skip it.
+        let text = cause.to_string();
+        if !said.contains(&text) {
+            eprintln!("  caused by: {text}");
+            said.push_str(&text);
+        }
     }
-    if e.chain().any(|c| c.downcast_ref::<UserError>().is_some()) {
-        ExitCode::from(2)
-    } else {
-        ExitCode::from(1)
-    }
+    ExitCode::from(exit_code(e))
 }
 
 /// `nearmiss replay … | head` closes stdout early; that is not an error.
@@ -45,4 +96,36 @@ fn is_broken_pipe(e: &anyhow::Error) -> bool {
         c.downcast_ref::<std::io::Error>()
             .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::{Error, ErrorKind};
+
+    #[test]
+    fn the_type_decides_the_exit_code() {
+        let denied = nearmiss_learn::LearnError::Io {
+            path: "out/model.json".into(),
+            source: Error::from(ErrorKind::PermissionDenied),
+        };
+        assert_eq!(exit_code(&anyhow::Error::new(denied)), 2);
+        let full = nearmiss_learn::LearnError::Io {
+            path: "out/model.json".into(),
+            source: Error::from_raw_os_error(28),
+        };
+        assert_eq!(exit_code(&anyhow::Error::new(full)), 1);
+        // Context on top keeps the typed cause's verdict.
+        let spec = nearmiss_scenarios::Scenario::load("no-such-scenario").unwrap_err();
+        assert_eq!(exit_code(&anyhow::Error::new(spec).context("loading")), 2);
+        assert_eq!(exit_code(&anyhow::anyhow!("a bug")), 1);
+        let user = anyhow::Error::new(UserError("bad flag".into()));
+        assert_eq!(exit_code(&user), 2);
+        // A study wrapping a full disk is internal.
+        let study = nearmiss_study::StudyError::Io {
+            path: "runs/x".into(),
+            source: Error::from(ErrorKind::StorageFull),
+        };
+        assert_eq!(exit_code(&anyhow::Error::new(study)), 1);
+    }
 }

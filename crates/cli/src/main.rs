@@ -1,6 +1,7 @@
 //! `nearmiss`: a thin command-line layer over the nearmiss libraries. It parses flags, calls
 //! the libraries and prints; the logic lives in the crates.
 
+mod bounds;
 mod commands;
 mod error;
 mod output;

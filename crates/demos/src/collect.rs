@@ -389,7 +389,7 @@ pub fn collect(
     let modes: ArrayRef = Arc::new(StringArray::from(sidecar.modes.clone()));
 
     let (data_tmp, data_file) = TempFile::create_for(out)?;
-    let parquet_err = |source| DemosError::Parquet {
+    let parquet_err = |source| DemosError::WriteParquet {
         path: out.to_path_buf(),
         source,
     };

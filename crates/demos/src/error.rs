@@ -36,10 +36,19 @@ pub enum DemosError {
         #[source]
         source: std::io::Error,
     },
-    /// The Parquet library failed (on reading: the file is truncated, corrupt or not Parquet).
+    /// The Parquet library failed reading: the file is truncated, corrupt or not Parquet.
     #[error("{}: not a readable demonstrations Parquet file (truncated or corrupt?): {source}", path.display())]
     Parquet {
         /// The file.
+        path: PathBuf,
+        /// The cause.
+        #[source]
+        source: parquet::errors::ParquetError,
+    },
+    /// The Parquet library failed writing (usually the disk: full, or the file went away).
+    #[error("{}", write_message(path, source))]
+    WriteParquet {
+        /// The file being written.
         path: PathBuf,
         /// The cause.
         #[source]
@@ -89,4 +98,78 @@ pub enum DemosError {
         /// What differs.
         what: String,
     },
+}
+
+/// The I/O error under a Parquet error, if it is one.
+fn parquet_io(e: &parquet::errors::ParquetError) -> Option<&std::io::Error> {
+    match e {
+        parquet::errors::ParquetError::External(inner) => inner.downcast_ref::<std::io::Error>(),
+        _ => None,
+    }
+}
+
+/// "no space left on device writing PATH" rather than the Parquet library's wording, so that a
+/// full disk reads as what it is.
+fn write_message(path: &std::path::Path, e: &parquet::errors::ParquetError) -> String {
+    match parquet_io(e) {
+        Some(io) if io.kind() == std::io::ErrorKind::StorageFull => {
+            format!("no space left on device writing {}", path.display())
+        }
+        Some(io) => format!("writing {} failed: {io}", path.display()),
+        None => format!("writing {} failed: {e}", path.display()),
+    }
+}
+
+impl DemosError {
+    /// Whether the user's input caused the error (exit 2) rather than the machine or this
+    /// crate (exit 1): a bad option, or a file given that is missing, unreadable, corrupt or
+    /// of another scenario is the user's; a full disk or an encoder failure is not.
+    pub fn is_user_error(&self) -> bool {
+        use nearmiss_scenarios::EnvError;
+        match self {
+            DemosError::UnknownMode { .. }
+            | DemosError::InvalidOptions(_)
+            | DemosError::MissingSidecar { .. }
+            | DemosError::BadSidecar { .. }
+            | DemosError::UnsupportedFormat { .. }
+            | DemosError::Mismatch { .. } => true,
+            // The experts' own NaN is ours; a non-finite ado control comes from the file.
+            DemosError::Env { source, .. } => matches!(source, EnvError::Sim(_)),
+            DemosError::Io { source, .. } => nearmiss_sim::io_is_user_error(source),
+            // Reading: a corrupt file was given, unless the disk under it failed.
+            DemosError::Parquet { source, .. } => {
+                parquet_io(source).is_none_or(nearmiss_sim::io_is_user_error)
+            }
+            DemosError::WriteParquet { source, .. } => {
+                parquet_io(source).is_some_and(nearmiss_sim::io_is_user_error)
+            }
+            // Decoding a file's batches (read.rs): the file's content.
+            DemosError::Arrow { .. } => true,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_full_disk_is_named_and_not_the_users() {
+        let e = DemosError::WriteParquet {
+            path: PathBuf::from("out/d.parquet"),
+            source: parquet::errors::ParquetError::External(Box::new(
+                std::io::Error::from_raw_os_error(28),
+            )),
+        };
+        assert_eq!(
+            e.to_string(),
+            "no space left on device writing out/d.parquet"
+        );
+        assert!(!e.is_user_error());
+        let denied = DemosError::Io {
+            path: PathBuf::from("/ro/d.parquet"),
+            source: std::io::Error::from(std::io::ErrorKind::PermissionDenied),
+        };
+        assert!(denied.is_user_error());
+    }
 }

@@ -173,6 +173,39 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), FigureError>
     result
 }
 
+impl FigureError {
+    /// Whether the user's input caused the error (exit 2): an unusable output path. Drawing,
+    /// encoding and font failures are this crate's (exit 1), as is a full disk.
+    pub fn is_user_error(&self) -> bool {
+        match self {
+            FigureError::BadStem(_) => true,
+            FigureError::Io { source, .. } => io_is_user_error(source),
+            FigureError::Draw { .. } | FigureError::Png { .. } | FigureError::Font => false,
+        }
+    }
+}
+
+/// Whether an I/O error on a path the user named is the user's to fix: the same rule as
+/// `nearmiss_sim::io_is_user_error` (copied: this crate does not depend on the simulator). A
+/// full disk or a hardware error is not the user's.
+fn io_is_user_error(e: &std::io::Error) -> bool {
+    use std::io::ErrorKind as K;
+    matches!(
+        e.kind(),
+        K::NotFound
+            | K::PermissionDenied
+            | K::AlreadyExists
+            | K::IsADirectory
+            | K::NotADirectory
+            | K::DirectoryNotEmpty
+            | K::ReadOnlyFilesystem
+            | K::InvalidFilename
+            | K::InvalidInput
+            | K::InvalidData
+            | K::Unsupported
+    )
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;

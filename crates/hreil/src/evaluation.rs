@@ -502,3 +502,17 @@ pub fn markdown_table(results: &[MethodResult], mode_names: &[&str]) -> String {
     }
     s
 }
+
+impl EvalError {
+    /// Whether the user's input caused the error (exit 2).
+    pub fn is_user_error(&self) -> bool {
+        match self {
+            EvalError::Missing { .. } | EvalError::Unknown(..) => true,
+            // Evaluation drives our own policies: a NaN action there is ours.
+            EvalError::HighLevel(HighLevelError::Env(e)) => {
+                matches!(e, nearmiss_scenarios::EnvError::Sim(_))
+            }
+            EvalError::HighLevel(e) => e.is_user_error(),
+        }
+    }
+}

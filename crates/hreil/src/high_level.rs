@@ -509,6 +509,17 @@ impl<E: LowLevelEnv, M: Mode<E>> DiscreteVecEnv for HighLevelVecEnv<E, M> {
     }
 }
 
+impl HighLevelError {
+    /// Whether the caller's input caused the error (exit 2).
+    pub fn is_user_error(&self) -> bool {
+        match self {
+            HighLevelError::BadMode { .. } | HighLevelError::ActionCount { .. } => true,
+            HighLevelError::Env(e) => e.is_user_error(),
+            HighLevelError::Model(e) => e.is_user_error(),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

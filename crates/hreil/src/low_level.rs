@@ -347,3 +347,14 @@ impl Policy for LearnedPolicy {
     /// A network has no memory: nothing to keep current.
     fn observe(&mut self, _obs: &Observation, _rng: &mut nearmiss_scenarios::rng::Rng) {}
 }
+
+impl ModelError {
+    /// Whether the user's input caused the error (exit 2).
+    pub fn is_user_error(&self) -> bool {
+        match self {
+            ModelError::Learn(e) => e.is_user_error(),
+            ModelError::Mismatch { .. } => true,
+            ModelError::Io { source, .. } => nearmiss_learn::error::io_is_user_error(source),
+        }
+    }
+}

@@ -42,6 +42,9 @@ pub enum PolicyError {
     /// The model could not be loaded.
     #[error(transparent)]
     Model(#[from] ModelError),
+    /// A scenario policy name that is malformed (`noisy:SD:MODE` with a bad SD or mode).
+    #[error(transparent)]
+    Named(#[from] nearmiss_scenarios::PolicyNameError),
     /// The model has no such branch.
     #[error("{dir}: the model has no branch {branch:?} (it has {have:?})")]
     NoBranch {
@@ -56,11 +59,16 @@ pub enum PolicyError {
 
 /// Resolves `name` for `scenario`.
 pub fn resolve(scenario: &Arc<Scenario>, name: &str) -> Result<PolicySource, PolicyError> {
-    if scenario.named_policy(name).is_some() {
-        return Ok(PolicySource::Scenario(
-            Arc::clone(scenario),
-            name.to_string(),
-        ));
+    match scenario.policy(name) {
+        Ok(_) => {
+            return Ok(PolicySource::Scenario(
+                Arc::clone(scenario),
+                name.to_string(),
+            ))
+        }
+        // Say what is wrong with a noisy:SD:MODE rather than "unknown policy".
+        Err(e @ nearmiss_scenarios::PolicyNameError::Noisy { .. }) => return Err(e.into()),
+        Err(_) => {}
     }
     let learned = |dir: &str, branch: &str| -> Result<PolicySource, PolicyError> {
         let model = LowLevelModel::load(Path::new(dir), scenario)?;
@@ -83,4 +91,15 @@ pub fn resolve(scenario: &Arc<Scenario>, name: &str) -> Result<PolicySource, Pol
         given: name.to_string(),
         names: scenario.policy_names().join(", "),
     })
+}
+
+impl PolicyError {
+    /// Whether the user's input caused the error (exit 2).
+    pub fn is_user_error(&self) -> bool {
+        match self {
+            PolicyError::Unknown { .. } | PolicyError::NoBranch { .. } => true,
+            PolicyError::Named(e) => e.is_user_error(),
+            PolicyError::Model(e) => e.is_user_error(),
+        }
+    }
 }

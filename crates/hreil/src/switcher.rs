@@ -282,3 +282,18 @@ fn mode_names(scenario: &Scenario) -> Vec<String> {
         .map(String::from)
         .collect()
 }
+
+impl SwitcherError {
+    /// Whether the user's input caused the error (exit 2).
+    pub fn is_user_error(&self) -> bool {
+        match self {
+            // Training drives our own policies: a NaN action there is ours.
+            SwitcherError::HighLevel(HighLevelError::Env(e)) => {
+                matches!(e, nearmiss_scenarios::EnvError::Sim(_))
+            }
+            SwitcherError::HighLevel(e) => e.is_user_error(),
+            SwitcherError::Learn(e) => e.is_user_error(),
+            SwitcherError::Model(e) => e.is_user_error(),
+        }
+    }
+}

@@ -29,6 +29,6 @@ pub use episode::{
 pub use expert::{Expert, ModeSwitcher, SwitchRule};
 pub use observation::Observation;
 pub use policy::Policy;
-pub use scenario::{Scenario, BUILTIN};
+pub use scenario::{PolicyNameError, Scenario, BUILTIN, MAX_STEERING_NOISE};
 pub use spec::{ScenarioSpec, SpecError};
 pub use vec_env::VecEnv;

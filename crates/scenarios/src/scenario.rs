@@ -31,6 +31,38 @@ pub const BUILTIN: [(&str, &str); 5] = [
     ("merge", include_str!("../../../scenarios/merge.toml")),
 ];
 
+/// The largest steering noise `noisy:SD:MODE` accepts, radians: beyond a radian the "expert"
+/// only drives in circles, and huge values overflow the steering to infinity.
+pub const MAX_STEERING_NOISE: f64 = 1.0;
+
+/// Why a policy name was refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum PolicyNameError {
+    /// Not a name this scenario knows.
+    #[error("unknown policy {given:?}; expected one of {names}")]
+    Unknown {
+        /// What was given.
+        given: String,
+        /// The names accepted.
+        names: String,
+    },
+    /// A malformed `noisy:SD:MODE`.
+    #[error("policy {given:?}: {problem}")]
+    Noisy {
+        /// What was given.
+        given: String,
+        /// What is wrong and what was expected.
+        problem: String,
+    },
+}
+
+impl PolicyNameError {
+    /// Always the user's: a name they typed.
+    pub fn is_user_error(&self) -> bool {
+        true
+    }
+}
+
 /// A scenario ready to simulate.
 #[derive(Debug)]
 pub struct Scenario {
@@ -157,17 +189,47 @@ impl Scenario {
     /// `noisy:SD:MODE` (the mode's expert with steering errors of standard deviation SD
     /// radians, [`SteeringNoise`]: demonstrations with noise injected).
     pub fn named_policy(&self, name: &str) -> Option<Box<dyn Policy>> {
+        self.policy(name).ok()
+    }
+
+    /// [`Scenario::named_policy`], saying why a name is refused.
+    ///
+    /// # Errors
+    /// A `noisy:SD:MODE` whose SD is not in [0, [`MAX_STEERING_NOISE`]] or whose mode is not
+    /// the scenario's, or an unknown name.
+    pub fn policy(&self, name: &str) -> Result<Box<dyn Policy>, PolicyNameError> {
         let steps = self.spec.decision_steps;
-        if let Some((sd, mode)) = name.strip_prefix("noisy:").and_then(|r| r.split_once(':')) {
-            let sd: f64 = sd
-                .parse()
-                .ok()
-                .filter(|v: &f64| v.is_finite() && *v >= 0.0)?;
-            let i = self.spec.mode_index(mode)?;
-            return Some(Box::new(SteeringNoise::new(self.expert(i), sd)));
+        if let Some(rest) = name.strip_prefix("noisy:") {
+            let bad = |problem: String| PolicyNameError::Noisy {
+                given: name.to_string(),
+                problem,
+            };
+            let Some((sd, mode)) = rest.split_once(':') else {
+                return Err(bad("expected noisy:SD:MODE".into()));
+            };
+            let sd = match sd.trim().parse::<f64>() {
+                Ok(v) if (0.0..=MAX_STEERING_NOISE).contains(&v) => v,
+                _ => {
+                    return Err(bad(format!(
+                        "the noise level SD must be a number of radians in [0, \
+                         {MAX_STEERING_NOISE}], got {sd:?}"
+                    )))
+                }
+            };
+            let Some(i) = self.spec.mode_index(mode) else {
+                return Err(bad(format!(
+                    "no mode named {mode:?}; expected one of: {}",
+                    self.spec.mode_names().join(", ")
+                )));
+            };
+            return Ok(Box::new(SteeringNoise::new(self.expert(i), sd)));
         }
+        let unknown = || PolicyNameError::Unknown {
+            given: name.to_string(),
+            names: self.policy_names().join(", "),
+        };
         match name {
-            "random-mode" => Some(Box::new(ModeSwitcher::new(
+            "random-mode" => Ok(Box::new(ModeSwitcher::new(
                 self.experts(),
                 SwitchRule::Random,
                 steps,
@@ -179,15 +241,16 @@ impl Scenario {
                     near: h.near.map(|r| r.get()),
                     faster_than: h.faster_than.map(|f| f.get()),
                     watch: self.watch_index(),
-                    inside: self.spec.mode_index(&h.inside)?,
-                    outside: self.spec.mode_index(&h.outside)?,
+                    inside: self.spec.mode_index(&h.inside).ok_or_else(unknown)?,
+                    outside: self.spec.mode_index(&h.outside).ok_or_else(unknown)?,
                 };
-                Some(Box::new(ModeSwitcher::new(self.experts(), rule, steps)))
+                Ok(Box::new(ModeSwitcher::new(self.experts(), rule, steps)))
             }
             _ => self
                 .spec
                 .mode_index(name)
-                .map(|i| Box::new(self.expert(i)) as Box<dyn Policy>),
+                .map(|i| Box::new(self.expert(i)) as Box<dyn Policy>)
+                .ok_or_else(unknown),
         }
     }
 
@@ -229,12 +292,22 @@ mod tests {
         let s = Arc::new(Scenario::load("merge").unwrap());
         for bad in [
             "noisy:-1:aggressive",
+            "noisy:1e308:aggressive",
+            "noisy:inf:aggressive",
             "noisy:x:aggressive",
             "noisy:0.1:nope",
             "noisy:0.1",
         ] {
             assert!(s.named_policy(bad).is_none(), "{bad}");
+            let e = s.policy(bad).err().unwrap();
+            assert!(matches!(e, PolicyNameError::Noisy { .. }), "{bad}: {e}");
         }
+        let e = s.policy("noisy:-1:aggressive").err().unwrap().to_string();
+        assert!(e.contains("must be a number of radians in [0, 1]"), "{e}");
+        assert!(matches!(
+            s.policy("nope").err().unwrap(),
+            PolicyNameError::Unknown { .. }
+        ));
         // No noise: the expert itself.
         let run = |name: &str| {
             let make = || s.named_policy(name).unwrap();

@@ -124,3 +124,13 @@ pub fn train_low_level(
         on_progress,
     )?)
 }
+
+impl ImitationError {
+    /// Whether the user's input caused the error (exit 2).
+    pub fn is_user_error(&self) -> bool {
+        match self {
+            ImitationError::Demos(e) => e.is_user_error(),
+            ImitationError::Model(e) => e.is_user_error(),
+        }
+    }
+}

@@ -147,6 +147,24 @@ pub enum StudyError {
     Figure(#[from] nearmiss_figures::FigureError),
 }
 
+impl StudyError {
+    /// Whether the user's input caused the error (exit 2), from the typed cause.
+    pub fn is_user_error(&self) -> bool {
+        match self {
+            StudyError::Scenario(e) => e.is_user_error(),
+            StudyError::Output(_) => true,
+            StudyError::Io { source, .. } => nearmiss_learn::error::io_is_user_error(source),
+            StudyError::Demos(e) => e.is_user_error(),
+            StudyError::Model(e) => e.is_user_error(),
+            StudyError::Imitation(e) => e.is_user_error(),
+            StudyError::Switcher(e) => e.is_user_error(),
+            StudyError::Eval(e) => e.is_user_error(),
+            StudyError::Learn(e) => e.is_user_error(),
+            StudyError::Figure(e) => e.is_user_error(),
+        }
+    }
+}
+
 pub(crate) fn io(path: &Path) -> impl FnOnce(std::io::Error) -> StudyError + '_ {
     move |source| StudyError::Io {
         path: path.display().to_string(),

@@ -37,7 +37,7 @@ pub struct PpoArgs {
     #[arg(long)]
     low_level: Option<std::path::PathBuf>,
     /// High-level steps to train for.
-    #[arg(long, default_value_t = 200_000)]
+    #[arg(long, default_value_t = 200_000, value_parser = crate::bounds::timesteps)]
     timesteps: u64,
     /// Print one JSON object instead of a table.
     #[arg(long)]
@@ -48,10 +48,10 @@ pub struct PpoArgs {
 #[derive(clap::Args)]
 pub struct LearnArgs {
     /// Observation width of the synthetic data.
-    #[arg(long, default_value_t = 10)]
+    #[arg(long, default_value_t = 10, value_parser = crate::bounds::hidden_width)]
     inputs: usize,
     /// Training samples.
-    #[arg(long, default_value_t = 200_000)]
+    #[arg(long, default_value_t = 200_000, value_parser = crate::bounds::bench_samples)]
     samples: usize,
     /// Print one JSON object instead of a table.
     #[arg(long)]
@@ -68,7 +68,7 @@ pub struct EnvArgs {
     #[arg(long, default_value = "aggressive")]
     mode: String,
     /// Steps per measurement.
-    #[arg(long, default_value_t = 5_000_000)]
+    #[arg(long, default_value_t = 5_000_000, value_parser = crate::bounds::bench_steps)]
     steps: u64,
     /// Print one JSON object instead of a table.
     #[arg(long)]
@@ -79,7 +79,7 @@ pub struct EnvArgs {
 #[derive(clap::Args)]
 pub struct SimArgs {
     /// Steps per measurement.
-    #[arg(long, default_value_t = 20_000_000)]
+    #[arg(long, default_value_t = 20_000_000, value_parser = crate::bounds::bench_steps)]
     steps: u64,
     /// Print one JSON object instead of a table.
     #[arg(long)]
@@ -280,7 +280,7 @@ fn ppo(args: PpoArgs) -> Result<()> {
     );
     let seconds = start.elapsed().as_secs_f64();
     let _ = std::fs::remove_dir_all(&dir);
-    let model = result.map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
+    let model = result?;
     let rate = model.timesteps as f64 / seconds;
     if args.json {
         let out = json!({

@@ -1,10 +1,9 @@
 //! `nearmiss collect`: expert demonstrations of one mode, streamed to Parquet.
 
 use crate::commands::run::{load_scenario, SettingArg};
-use crate::error::UserError;
 use crate::user_bail;
 use anyhow::Result;
-use nearmiss_demos::{collect, mode_index, CollectConfig, DemosError, Driver};
+use nearmiss_demos::{collect, mode_index, CollectConfig, Driver};
 use nearmiss_scenarios::SettingChoice;
 use std::path::PathBuf;
 
@@ -24,8 +23,8 @@ pub struct Args {
     /// The demonstrating mode: one of the scenario's mode names (`aggressive`, `timid`, …).
     #[arg(long)]
     pub mode: String,
-    /// Number of episodes.
-    #[arg(long, default_value_t = 1000)]
+    /// Number of episodes (at most 10,000,000).
+    #[arg(long, default_value_t = 1000, value_parser = crate::bounds::episodes)]
     pub episodes: u64,
     /// The Parquet file to write (its sidecar is FILE.parquet.json next to it).
     #[arg(long, value_name = "FILE.parquet")]
@@ -51,13 +50,7 @@ pub struct Args {
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
     let scenario = load_scenario(&args.scenario)?;
-    let mode = match mode_index(&scenario, &args.mode) {
-        Ok(m) => m,
-        Err(e @ DemosError::UnknownMode { .. }) => {
-            return Err(anyhow::Error::new(UserError(e.to_string())))
-        }
-        Err(e) => return Err(e.into()),
-    };
+    let mode = mode_index(&scenario, &args.mode)?;
     if args.episodes == 0 {
         user_bail!("--episodes must be at least 1");
     }
@@ -87,10 +80,7 @@ pub fn run(args: Args) -> Result<()> {
     );
     let start = std::time::Instant::now();
     let source = match &args.driver {
-        Some(name) => Some(
-            nearmiss_hreil::resolve(&scenario, name)
-                .map_err(|e| anyhow::Error::new(UserError(e.to_string())))?,
-        ),
+        Some(name) => Some(nearmiss_hreil::resolve(&scenario, name)?),
         None => None,
     };
     let make = || source.as_ref().expect("a driver").make();

@@ -48,8 +48,8 @@ pub struct Args {
         default_value = "hreil,il,aggressive,timid,random"
     )]
     methods: Vec<String>,
-    /// Episodes per method (the paper: 100).
-    #[arg(long, default_value_t = 1000)]
+    /// Episodes per method (the paper: 100; at most 10,000,000).
+    #[arg(long, default_value_t = 1000, value_parser = crate::bounds::episodes)]
     episodes: u64,
     /// The episodes' seed, the same for every method (default: the run's evaluation stream).
     #[arg(long)]
@@ -110,10 +110,8 @@ pub fn run(args: Args) -> Result<()> {
             defaults.as_ref().map_or("RUN/models/coil".into(), |d| d.0.display().to_string())
         );
     }
-    let models = Models::load(&scenario, coil.as_deref(), il.as_deref(), hreil.as_deref())
-        .map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
-    let methods = evaluation::methods(&scenario, &models, &args.methods)
-        .map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
+    let models = Models::load(&scenario, coil.as_deref(), il.as_deref(), hreil.as_deref())?;
+    let methods = evaluation::methods(&scenario, &models, &args.methods)?;
     let study = args.run.as_deref().and_then(study_config);
     let default_seed = match &study {
         Some(c) => c.eval_seed(scenario.name()),
@@ -171,7 +169,10 @@ pub fn run(args: Args) -> Result<()> {
     });
     if let Some(path) = &out {
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir)?;
+            std::fs::create_dir_all(dir).map_err(|e| nearmiss_learn::LearnError::Io {
+                path: dir.display().to_string(),
+                source: e,
+            })?;
         }
         write_atomically(path, text.as_bytes())?;
     }

@@ -35,11 +35,11 @@ pub struct Args {
     #[arg(long, value_enum, default_value = "mixed")]
     setting: SettingArg,
     /// Scale, pixels per metre.
-    #[arg(long, default_value_t = 8.0)]
+    #[arg(long, default_value_t = 8.0, value_parser = crate::bounds::pixels_per_metre)]
     ppm: f64,
     /// Simulate this many steps first (fewer if the episode ends); for a GIF, every step is a
-    /// frame.
-    #[arg(long, default_value_t = 0)]
+    /// frame (at most 20,000).
+    #[arg(long, default_value_t = 0, value_parser = crate::bounds::render_steps)]
     steps: u32,
 }
 
@@ -83,7 +83,7 @@ pub fn run(args: Args) -> Result<()> {
     });
     let mut frame = |w: &World| -> Result<()> {
         if let Some(g) = gif.as_mut() {
-            g.push(w).map_err(user_error)?;
+            g.push(w)?;
         }
         Ok(())
     };
@@ -127,14 +127,10 @@ pub fn run(args: Args) -> Result<()> {
     };
     let bytes = match format {
         Format::Gif => gif.take().expect("made for .gif").finish()?,
-        Format::Png => render_png(&world, &opts).map_err(user_error)?,
+        Format::Png => render_png(&world, &opts)?,
         Format::Svg => render_svg(&world, &opts).into_bytes(),
     };
     write_atomically(&args.out, &bytes)?;
     eprintln!("wrote {} ({} bytes)", args.out.display(), bytes.len());
     Ok(())
-}
-
-fn user_error(e: nearmiss_sim::render::RenderError) -> anyhow::Error {
-    anyhow::Error::new(crate::error::UserError(e.to_string()))
 }

@@ -37,13 +37,13 @@ pub struct Args {
     #[arg(long)]
     resume: bool,
     /// Override the preset's demonstration episodes per mode.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::bounds::demonstrations)]
     demonstrations: Option<u64>,
     /// Override the preset's PPO timesteps (for every scenario).
-    #[arg(long)]
+    #[arg(long, value_parser = crate::bounds::timesteps)]
     timesteps: Option<u64>,
     /// Override the preset's evaluation episodes per method.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::bounds::episodes)]
     eval_episodes: Option<u64>,
     /// No progress display.
     #[arg(long)]
@@ -146,10 +146,8 @@ pub fn run(args: Args) -> Result<()> {
             }
         }
     };
-    let user =
-        |e: nearmiss_study::StudyError| anyhow::Error::new(crate::error::UserError(e.to_string()));
     if let Some(seeds) = &seeds {
-        let done = run_seeds(&args.out, &config, seeds, args.resume, &mut on_event).map_err(user);
+        let done = run_seeds(&args.out, &config, seeds, args.resume, &mut on_event);
         bar.finish_and_clear();
         let (summary, seconds) = done?;
         println!(
@@ -177,7 +175,7 @@ pub fn run(args: Args) -> Result<()> {
         println!("  wrote {}", args.out.join("summary.json").display());
         return Ok(());
     }
-    let outcome = run_study(&args.out, &config, args.resume, &mut |e| on_event(0, e)).map_err(user);
+    let outcome = run_study(&args.out, &config, args.resume, &mut |e| on_event(0, e));
     bar.finish_and_clear();
     let outcome = outcome?;
     print_outcome(&config, &outcome);

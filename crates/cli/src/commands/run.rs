@@ -22,8 +22,8 @@ pub struct Args {
     /// `mode:DIR:MODE` (one branch of a branched network).
     #[arg(long)]
     pub policy: String,
-    /// Number of episodes.
-    #[arg(long, default_value_t = 100)]
+    /// Number of episodes (at most 10,000,000).
+    #[arg(long, default_value_t = 100, value_parser = crate::bounds::episodes)]
     pub episodes: u64,
     /// Master seed; episode k's draws derive from (seed, scenario, k).
     #[arg(long, default_value_t = 0)]
@@ -60,20 +60,28 @@ impl From<SettingArg> for SettingChoice {
     }
 }
 
-/// Loads a scenario by name or path, as a user error if it fails.
+/// Loads a scenario by name or path (its `SpecError` is the user's).
 pub fn load_scenario(name: &str) -> Result<Arc<Scenario>> {
-    Scenario::load(name)
-        .map(Arc::new)
-        .map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))
+    Ok(Scenario::load(name).map(Arc::new)?)
 }
 
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
     let scenario = load_scenario(&args.scenario)?;
-    let source = nearmiss_hreil::resolve(&scenario, &args.policy)
-        .map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
+    let source = nearmiss_hreil::resolve(&scenario, &args.policy)?;
     if args.episodes == 0 {
         user_bail!("--episodes must be at least 1");
+    }
+    if let Some(path) = &args.render {
+        // The animation is a GIF: a .png holding GIF bytes would fool every viewer.
+        let ext = path.extension().and_then(|e| e.to_str());
+        if !ext.is_some_and(|e| e.eq_ignore_ascii_case("gif")) {
+            user_bail!(
+                "--render {}: the animation is written as a GIF; give a file name ending in .gif \
+                 (`nearmiss render` draws single frames to .png or .svg)",
+                path.display()
+            );
+        }
     }
     let choice = SettingChoice::from(args.setting);
     let make = || source.make();

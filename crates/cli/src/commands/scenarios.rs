@@ -23,8 +23,8 @@ enum Sub {
     Check {
         /// Scenarios (built-in names or files); all built-ins if none.
         names: Vec<String>,
-        /// Episodes per policy and setting.
-        #[arg(long, default_value_t = 1000)]
+        /// Episodes per policy and setting (at most 10,000,000).
+        #[arg(long, default_value_t = 1000, value_parser = crate::bounds::episodes)]
         episodes: u64,
         /// Master seed.
         #[arg(long, default_value_t = 0)]

@@ -25,29 +25,30 @@ pub struct Args {
     #[arg(long)]
     out: PathBuf,
     /// High-level environment steps to train for.
-    #[arg(long, default_value_t = 200_000)]
+    #[arg(long, default_value_t = 200_000, value_parser = crate::bounds::timesteps)]
     timesteps: u64,
     /// Master seed: PPO's environments, initialisation, action sampling and minibatches draw
     /// from its `ppo` stream of the seed plan (never the episodes `eval` uses by default).
     #[arg(long, default_value_t = 1)]
     seed: u64,
-    /// Parallel environments.
-    #[arg(long, default_value_t = 16)]
+    /// Parallel environments (at most 1,024).
+    #[arg(long, default_value_t = 16, value_parser = crate::bounds::num_envs)]
     num_envs: usize,
     /// t_s: low-level steps per decision.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::bounds::decision_steps)]
     decision_steps: Option<u32>,
-    /// Steps per environment per rollout.
-    #[arg(long, default_value_t = 128)]
+    /// Steps per environment per rollout (at most 65,536, and --num-envs × --num-steps at most
+    /// 1,048,576).
+    #[arg(long, default_value_t = 128, value_parser = crate::bounds::num_steps)]
     num_steps: usize,
     /// Adam learning rate (annealed to 0).
-    #[arg(long, default_value_t = 2.5e-4)]
+    #[arg(long, default_value_t = 2.5e-4, value_parser = crate::bounds::learning_rate)]
     learning_rate: f64,
     /// Entropy bonus coefficient.
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, default_value_t = 0.01, value_parser = crate::bounds::ent_coef)]
     ent_coef: f64,
     /// Rewards are multiplied by this for learning.
-    #[arg(long, default_value_t = 0.01)]
+    #[arg(long, default_value_t = 0.01, value_parser = crate::bounds::reward_scale)]
     reward_scale: f64,
     /// Continue from OUT/checkpoints (same flags; --timesteps may grow).
     #[arg(long)]
@@ -60,22 +61,15 @@ pub struct Args {
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
     let scenario = load_scenario(&args.scenario)?;
-    if args.num_envs == 0 || args.num_steps == 0 || args.timesteps == 0 {
-        user_bail!("--num-envs, --num-steps and --timesteps must be at least 1");
-    }
-    if args.decision_steps == Some(0) {
-        user_bail!("--decision-steps must be at least 1");
-    }
-    for (flag, v) in [
-        ("--learning-rate", args.learning_rate),
-        ("--reward-scale", args.reward_scale),
-    ] {
-        if !(v.is_finite() && v > 0.0) {
-            user_bail!("{flag} must be a positive number, got {v}");
-        }
-    }
-    if !(args.ent_coef.is_finite() && args.ent_coef >= 0.0) {
-        user_bail!("--ent-coef must be a number ≥ 0");
+    // Each flag is bounded by its parser; the rollout buffer by their product.
+    if args.num_envs * args.num_steps > crate::bounds::MAX_ROLLOUT {
+        user_bail!(
+            "--num-envs {} × --num-steps {} = {} rollout rows; at most {} fit the rollout buffer",
+            args.num_envs,
+            args.num_steps,
+            args.num_envs * args.num_steps,
+            crate::bounds::MAX_ROLLOUT
+        );
     }
     if let Some(d) = &args.low_level {
         if !d.join("model.json").exists() {
@@ -122,7 +116,7 @@ pub fn run(args: Args) -> Result<()> {
         },
     );
     bar.finish_and_clear();
-    let m = result.map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
+    let m = result?;
     println!(
         "{} · H-ReIL switcher over {} · {} high-level steps in {:.1} s ({:.0} steps/s)",
         m.scenario,

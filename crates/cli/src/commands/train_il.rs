@@ -25,8 +25,8 @@ pub struct Args {
     /// Train the plain IL baseline (one unbranched network on all the data).
     #[arg(long)]
     plain: bool,
-    /// Upper bound on epochs (early stopping may end sooner).
-    #[arg(long)]
+    /// Upper bound on epochs (early stopping may end sooner; at most 100,000).
+    #[arg(long, value_parser = crate::bounds::epochs)]
     epochs: Option<usize>,
     /// Seed of initialisation, split and shuffling.
     #[arg(long, default_value_t = 0)]
@@ -35,22 +35,22 @@ pub struct Args {
     #[arg(long)]
     resume: bool,
     /// Training samples per epoch.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::bounds::samples_per_epoch)]
     samples_per_epoch: Option<usize>,
-    /// Minibatch size.
-    #[arg(long)]
+    /// Minibatch size (at most 65,536).
+    #[arg(long, value_parser = crate::bounds::batch_size)]
     batch_size: Option<usize>,
     /// Adam learning rate.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::bounds::learning_rate)]
     learning_rate: Option<f64>,
-    /// Width of the shared hidden layer.
-    #[arg(long)]
+    /// Width of the shared hidden layer (at most 4,096).
+    #[arg(long, value_parser = crate::bounds::hidden_width)]
     trunk_hidden: Option<usize>,
-    /// Width of each branch's hidden layer.
-    #[arg(long)]
+    /// Width of each branch's hidden layer (at most 4,096).
+    #[arg(long, value_parser = crate::bounds::hidden_width)]
     branch_hidden: Option<usize>,
     /// Epochs without improvement before stopping.
-    #[arg(long)]
+    #[arg(long, value_parser = crate::bounds::patience)]
     patience: Option<usize>,
     /// Measure each action component's error in half-ranges of its bounds (steering counts as
     /// much as acceleration); see docs/imitation.md for when it helps.
@@ -85,20 +85,14 @@ pub fn run(args: Args) -> Result<()> {
         cosine_lr: args.cosine_lr,
         ..d
     };
+    // The sizes and the learning rate are bounded by their parsers (crate::bounds).
     if let Some(w) = &config.output_weights {
-        if w.len() != 2 || w.iter().any(|x| !(x.is_finite() && *x > 0.0)) {
-            user_bail!("--action-weights expects two positive numbers STEER,ACCEL, got {w:?}");
+        if w.len() != 2
+            || w.iter()
+                .any(|x| !(x.is_finite() && *x > 0.0 && *x <= 1000.0))
+        {
+            user_bail!("--action-weights expects two numbers STEER,ACCEL in (0, 1000], got {w:?}");
         }
-    }
-    if config.batch_size == 0
-        || config.max_epochs == 0
-        || config.trunk_hidden == 0
-        || config.branch_hidden == 0
-    {
-        user_bail!("--batch-size, --epochs and the hidden widths must be at least 1");
-    }
-    if !(config.learning_rate.is_finite() && config.learning_rate > 0.0) {
-        user_bail!("--learning-rate must be a positive number");
     }
     for p in &args.data {
         if !p.exists() {
@@ -129,7 +123,7 @@ pub fn run(args: Args) -> Result<()> {
         },
     );
     bar.finish_and_clear();
-    let s = result.map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
+    let s = result?;
     let secs = start.elapsed().as_secs_f64();
     let c = &s.card;
     println!(
