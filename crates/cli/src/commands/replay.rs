@@ -5,6 +5,7 @@
 //! the initial state at t = 0, then one row per tick with the state after that tick, floats in
 //! shortest round-trip form. `t` is `k · dt` for row k.
 
+use crate::bounds::{MAX_REPLAY_ACCEL, MAX_REPLAY_STEER, MAX_REPLAY_TICKS};
 use crate::user_bail;
 use anyhow::{Context, Result};
 use nearmiss_sim::{Control, DynamicsModel, Entity, Point, World};
@@ -23,14 +24,15 @@ pub struct Args {
     /// CSV file with the header `steer,accel` and one row per tick (`-` reads stdin).
     #[arg(long, value_name = "FILE.csv")]
     controls: PathBuf,
-    /// Time step, seconds.
-    #[arg(long, default_value_t = 0.1)]
+    /// Time step, seconds (at most 10).
+    #[arg(long, default_value_t = 0.1, value_parser = crate::bounds::replay_dt)]
     dt: f64,
-    /// Lower speed clip, m/s.
-    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true)]
+    /// Lower speed clip, m/s (|v| at most 10,000).
+    #[arg(long, default_value_t = 0.0, allow_hyphen_values = true,
+          value_parser = crate::bounds::replay_min_speed)]
     min_speed: f64,
-    /// Upper speed clip, m/s (`inf` for none).
-    #[arg(long, default_value = "inf")]
+    /// Upper speed clip, m/s (at most 10,000, or `inf` for none).
+    #[arg(long, default_value = "inf", value_parser = crate::bounds::replay_max_speed)]
     max_speed: f64,
     /// Equations of motion.
     #[arg(long, value_enum, default_value = "bicycle")]
@@ -48,10 +50,9 @@ enum Model {
 /// Runs the command.
 pub fn run(args: Args) -> Result<()> {
     let [x, y, heading, speed] = parse_init(&args.init)?;
-    if !(args.dt.is_finite() && args.dt > 0.0) {
-        user_bail!("--dt must be a positive number of seconds, got {}", args.dt);
-    }
-    if args.min_speed.is_nan() || args.max_speed.is_nan() || args.min_speed > args.max_speed {
+    // --dt and the clips are finite and bounded by their parsers, the controls by
+    // parse_controls: with them every state stays finite (no NaN or inf rows).
+    if args.min_speed > args.max_speed {
         user_bail!(
             "--min-speed ({}) must not exceed --max-speed ({})",
             args.min_speed,
@@ -88,7 +89,7 @@ pub fn run(args: Args) -> Result<()> {
     };
     row(&mut out, 0, &world)?;
     for (k, control) in controls.into_iter().enumerate() {
-        world.set_control(car, control);
+        world.set_control(car, control)?;
         world.tick();
         row(&mut out, k + 1, &world)?;
     }
@@ -102,9 +103,20 @@ fn parse_init(s: &str) -> Result<[f64; 4]> {
         user_bail!("--init expects X,Y,HEADING,SPEED (four numbers), got {s:?}");
     }
     let mut v = [0.0; 4];
+    use crate::bounds::{MAX_REPLAY_POSITION, MAX_REPLAY_SPEED};
+    let limits = [
+        MAX_REPLAY_POSITION,
+        MAX_REPLAY_POSITION,
+        f64::MAX,
+        MAX_REPLAY_SPEED,
+    ];
     for (i, (p, name)) in parts.iter().zip(["X", "Y", "HEADING", "SPEED"]).enumerate() {
         match p.parse::<f64>() {
-            Ok(f) if f.is_finite() => v[i] = f,
+            Ok(f) if f.is_finite() && f.abs() <= limits[i] => v[i] = f,
+            Ok(f) if f.is_finite() => user_bail!(
+                "--init: {name} must be at most {:e} in magnitude, got {f}",
+                limits[i]
+            ),
             _ => user_bail!("--init: {name} must be a finite number, got {p:?}"),
         }
     }
@@ -127,19 +139,30 @@ fn read_controls(path: &Path) -> Result<Vec<Control>> {
     let reader: Box<dyn BufRead> = if path == Path::new("-") {
         Box::new(std::io::stdin().lock())
     } else {
-        let f = std::fs::File::open(path)
-            .map_err(|e| crate::error::UserError(format!("cannot open {name}: {e}")))?;
+        // The I/O error's kind says whose it is (a missing file: the user's).
+        let f = std::fs::File::open(path).with_context(|| format!("cannot open {name}"))?;
         Box::new(std::io::BufReader::new(f))
     };
     parse_controls(reader, &name)
+}
+
+/// A line of the control file; a line that is not UTF-8 (a binary file) is the user's.
+fn text_line(line: std::io::Result<String>, name: &str, line_no: usize) -> Result<String> {
+    match line {
+        Ok(l) => Ok(l),
+        Err(e) if e.kind() == std::io::ErrorKind::InvalidData => user_bail!(
+            "{name}:{line_no}: not UTF-8 text; expected a CSV file with the header `steer,accel`"
+        ),
+        Err(e) => Err(e).with_context(|| format!("cannot read {name} at line {line_no}")),
+    }
 }
 
 fn parse_controls(reader: impl BufRead, name: &str) -> Result<Vec<Control>> {
     let mut lines = reader.lines().enumerate();
     let header = loop {
         match lines.next() {
-            Some((_, line)) => {
-                let line = line.with_context(|| format!("cannot read {name}"))?;
+            Some((i, line)) => {
+                let line = text_line(line, name, i + 1)?;
                 if !line.trim().is_empty() {
                     break line;
                 }
@@ -167,7 +190,7 @@ fn parse_controls(reader: impl BufRead, name: &str) -> Result<Vec<Control>> {
     let mut controls = Vec::new();
     for (i, line) in lines {
         let line_no = i + 1;
-        let line = line.with_context(|| format!("cannot read {name} at line {line_no}"))?;
+        let line = text_line(line, name, line_no)?;
         if line.trim().is_empty() {
             continue;
         }
@@ -179,9 +202,17 @@ fn parse_controls(reader: impl BufRead, name: &str) -> Result<Vec<Control>> {
                 cells.len()
             );
         }
-        let cell = |idx: usize, col: &str| -> Result<f64> {
+        if controls.len() == MAX_REPLAY_TICKS {
+            user_bail!(
+                "{name}:{line_no}: more than {MAX_REPLAY_TICKS} control rows; split the file"
+            );
+        }
+        let cell = |idx: usize, col: &str, max: f64| -> Result<f64> {
             match cells[idx].parse::<f64>() {
-                Ok(v) if v.is_finite() => Ok(v),
+                Ok(v) if v.is_finite() && v.abs() <= max => Ok(v),
+                Ok(v) if v.is_finite() => user_bail!(
+                    "{name}:{line_no}: column {col}: expected a number in [-{max}, {max}], found {v}"
+                ),
                 Ok(v) => user_bail!(
                     "{name}:{line_no}: column {col}: expected a finite number, found {v}"
                 ),
@@ -192,8 +223,8 @@ fn parse_controls(reader: impl BufRead, name: &str) -> Result<Vec<Control>> {
             }
         };
         controls.push(Control::new(
-            cell(i_steer, "steer")?,
-            cell(i_accel, "accel")?,
+            cell(i_steer, "steer", MAX_REPLAY_STEER)?,
+            cell(i_accel, "accel", MAX_REPLAY_ACCEL)?,
         ));
     }
     Ok(controls)
@@ -221,6 +252,9 @@ mod tests {
             msg("steer,accel\nNaN,2\n").contains("c.csv:2: column steer: expected a finite number")
         );
         assert!(msg("steer,accel\n1,2,3\n").contains("c.csv:2: expected 2 cells"));
+        assert!(msg("steer,accel\n0.1,1e308\n")
+            .contains("c.csv:2: column accel: expected a number in [-1000, 1000]"));
+        assert!(msg("steer,accel\ninf,1\n").contains("c.csv:2: column steer"));
         assert!(msg("").contains("empty file"));
     }
 
@@ -230,5 +264,7 @@ mod tests {
         assert!(parse_init("1,2,3").is_err());
         assert!(parse_init("1,2,x,4").is_err());
         assert!(parse_init("1,2,3,-1").is_err());
+        assert!(parse_init("1e300,2,3,4").is_err());
+        assert!(parse_init("1,2,3,1e308").is_err());
     }
 }
