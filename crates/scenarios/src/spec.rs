@@ -613,6 +613,13 @@ impl fmt::Display for SpecError {
     }
 }
 
+impl SpecError {
+    /// Always the user's: the scenario file named is missing, unreadable or invalid.
+    pub fn is_user_error(&self) -> bool {
+        true
+    }
+}
+
 /// 1-based (line, column) of a byte offset.
 fn line_col(source: &str, offset: usize) -> (usize, usize) {
     let before = &source[..offset.min(source.len())];
@@ -639,17 +646,14 @@ impl ScenarioSpec {
                 message: e.message().trim().to_string(),
             }
         })?;
-        spec.validate().map_err(|(needle, message)| SpecError {
-            file: file.to_string(),
-            line: needle.and_then(|n| {
-                source
-                    .lines()
-                    .position(|l| l.contains(n.as_str()))
-                    .map(|i| i + 1)
-            }),
-            column: None,
-            message,
-        })?;
+        spec.validate()
+            .and_then(|()| spec.validate_world())
+            .map_err(|(at, message)| SpecError {
+                file: file.to_string(),
+                line: at.line(source),
+                column: None,
+                message,
+            })?;
         Ok(spec)
     }
 
@@ -666,8 +670,8 @@ impl ScenarioSpec {
     }
 
     /// Checks that need more than one value; the error carries text to locate its line.
-    fn validate(&self) -> Result<(), (Option<String>, String)> {
-        let err = |needle: &str, msg: String| Err((Some(needle.to_string()), msg));
+    fn validate(&self) -> Result<(), (At, String)> {
+        let err = |needle: &str, msg: String| Err((At::Text(needle.to_string()), msg));
         if self.modes.len() < 2 {
             return err(
                 "[[modes]]",
@@ -782,6 +786,273 @@ impl ScenarioSpec {
     pub fn mode_index(&self, name: &str) -> Option<usize> {
         self.modes.iter().position(|m| m.name == name)
     }
+}
+
+/// The most low-level steps an episode may take (horizon / dt): beyond it a single episode
+/// runs for minutes and a bad `dt` (1e-300) would hang every command. The built-ins take 400.
+pub const MAX_STEPS_PER_EPISODE: f64 = 100_000.0;
+
+/// Where in the file an error of [`ScenarioSpec::validate`] is.
+#[derive(Clone)]
+enum At {
+    /// The first line containing the text.
+    Text(String),
+    /// A top-level key (before the first table header).
+    Top(&'static str),
+    /// Key `key` of the `index`-th table `header` (`[ego]`, `[[vehicles]]`), else that header.
+    Key {
+        header: &'static str,
+        index: usize,
+        key: &'static str,
+    },
+}
+
+impl At {
+    fn key(header: &'static str, index: usize, key: &'static str) -> Self {
+        At::Key { header, index, key }
+    }
+
+    /// The 1-based line, if found.
+    fn line(&self, source: &str) -> Option<usize> {
+        let lines: Vec<&str> = source.lines().collect();
+        match self {
+            At::Text(n) => lines
+                .iter()
+                .position(|l| l.contains(n.as_str()))
+                .map(|i| i + 1),
+            At::Top(key) => lines
+                .iter()
+                .take_while(|l| !is_header(l))
+                .position(|l| assigns(l, key))
+                .map(|i| i + 1),
+            At::Key { header, index, key } => {
+                let start = lines
+                    .iter()
+                    .enumerate()
+                    .filter(|(_, l)| strip_comment(l) == *header)
+                    .nth(*index)
+                    .map(|(i, _)| i)?;
+                let found = lines[start + 1..]
+                    .iter()
+                    .take_while(|l| !is_header(l))
+                    .position(|l| assigns(l, key));
+                Some(found.map_or(start, |j| start + 1 + j) + 1)
+            }
+        }
+    }
+}
+
+/// Whether `line` assigns `key` (`key = …`).
+fn assigns(line: &str, key: &str) -> bool {
+    line.trim_start()
+        .strip_prefix(key)
+        .is_some_and(|rest| rest.trim_start().starts_with('='))
+}
+
+fn strip_comment(line: &str) -> &str {
+    line.split('#').next().unwrap_or("").trim()
+}
+
+/// Whether `line` is a table header such as `[ego]` or `[[modes]]` (not an array value).
+fn is_header(line: &str) -> bool {
+    let t = strip_comment(line);
+    t.starts_with('[')
+        && t.ends_with(']')
+        && t.trim_matches(|c| c == '[' || c == ']')
+            .chars()
+            .all(|c| c.is_alphanumeric() || "_-. ".contains(c))
+}
+
+impl ScenarioSpec {
+    /// Checks of what the world looks like at the start: speeds ordered, routes
+    /// non-degenerate, nothing spawned overlapping, steps per episode bounded, observation
+    /// names unique, times and distances non-negative.
+    fn validate_world(&self) -> Result<(), (At, String)> {
+        let steps = self.horizon.get() / self.dt.get();
+        // steps is finite and positive (dt, horizon > 0), at worst +inf.
+        if steps > MAX_STEPS_PER_EPISODE {
+            return Err((
+                At::Top("horizon"),
+                format!(
+                    "horizon / dt = {} / {} = {steps:.3e} steps per episode; expected at most \
+                     {MAX_STEPS_PER_EPISODE} (raise dt or shorten the horizon)",
+                    self.horizon.get(),
+                    self.dt.get()
+                ),
+            ));
+        }
+        let e = &self.ego;
+        check_speeds("ego", e.speed, e.min_speed, e.max_speed)
+            .map_err(|(key, m)| (At::key("[ego]", 0, key), m))?;
+        for (i, v) in self.vehicles.iter().enumerate() {
+            check_speeds(
+                &format!("vehicle {:?}", v.name),
+                v.speed,
+                v.min_speed,
+                v.max_speed,
+            )
+            .map_err(|(key, m)| (At::key("[[vehicles]]", i, key), m))?;
+        }
+        check_route("ego.route", &e.route).map_err(|m| (At::key("[ego]", 0, "route"), m))?;
+        if let Some(alt) = &e.alternative_route {
+            check_route("ego.alternative_route", alt)
+                .map_err(|m| (At::key("[ego]", 0, "alternative_route"), m))?;
+        }
+        let components = &self.observation.components;
+        if components.is_empty() {
+            return Err((
+                At::key("[observation]", 0, "components"),
+                "observation.components is empty; expected at least one component such as \
+                 \"ego.y\""
+                    .into(),
+            ));
+        }
+        for (i, c) in components.iter().enumerate() {
+            if components[..i].contains(c) {
+                return Err((
+                    At::key("[observation]", 0, "components"),
+                    format!(
+                        "observation component {c:?} is listed twice; every component names one \
+                         column of the demonstrations, so they must be unique"
+                    ),
+                ));
+            }
+        }
+        for (i, m) in self.modes.iter().enumerate() {
+            let at = |key| At::key("[[modes]]", i, key);
+            let non_negative = [
+                ("reaction", Some(m.reaction), "a reaction time, seconds"),
+                ("safe_distance", m.safe_distance, "a distance, metres"),
+                (
+                    "creep_window",
+                    m.creep_window,
+                    "a time to the occluder, seconds",
+                ),
+            ];
+            for (key, interval, what) in non_negative {
+                if let Some(iv) = interval.filter(|iv| iv.lo < 0.0) {
+                    return Err((
+                        at(key),
+                        format!(
+                            "mode {:?}: {key} [{}, {}] must not be negative ({what})",
+                            m.name, iv.lo, iv.hi
+                        ),
+                    ));
+                }
+            }
+        }
+        self.check_starts()
+    }
+
+    /// Nothing collidable overlaps at the start: the ego and every vehicle are clear of the
+    /// buildings at the nominal start and at both ends of its start noise, and of each other
+    /// at the nominal starts.
+    fn check_starts(&self) -> Result<(), (At, String)> {
+        use nearmiss_sim::{Point, World};
+        let statics: Vec<_> = self.statics.iter().map(crate::env::static_entity).collect();
+        let at_shift = |start: &[Finite; 2], heading: Finite, shift: f64| {
+            Point::new(start[0].get(), start[1].get()) + Point::from_angle(heading.get()) * shift
+        };
+        let e = &self.ego;
+        let mut movers = vec![(
+            "the ego".to_string(),
+            At::key("[ego]", 0, "start"),
+            [e.start_noise.lo, 0.0, e.start_noise.hi]
+                .map(|s| crate::env::ego_entity(e, at_shift(&e.start, e.heading, s))),
+        )];
+        for (i, v) in self.vehicles.iter().enumerate() {
+            movers.push((
+                format!("vehicle {:?}", v.name),
+                At::key("[[vehicles]]", i, "start"),
+                [v.start_noise.lo, 0.0, v.start_noise.hi]
+                    .map(|s| crate::env::vehicle_entity(v, at_shift(&v.start, v.heading, s))),
+            ));
+        }
+        for (name, at, placements) in &movers {
+            for (p, noise) in placements
+                .iter()
+                .zip(["the low end of", "", "the high end of"])
+            {
+                let mut w = World::new(1.0, 1.0, 1.0);
+                let me = w.add(p.clone());
+                for s in &statics {
+                    w.add(s.clone());
+                }
+                if w.collision_exists(Some(me)) {
+                    let c = p.center();
+                    let when = if noise.is_empty() {
+                        String::new()
+                    } else {
+                        format!(" (at {noise} its start_noise)")
+                    };
+                    return Err((
+                        at.clone(),
+                        format!(
+                            "{name} starts inside a building: at ({:.3}, {:.3}){when} it \
+                             overlaps a static entity; move its start or its start_noise",
+                            c.x, c.y
+                        ),
+                    ));
+                }
+            }
+        }
+        for (i, (a, at, pa)) in movers.iter().enumerate() {
+            for (b, _, pb) in &movers[..i] {
+                let mut w = World::new(1.0, 1.0, 1.0);
+                let x = w.add(pa[1].clone());
+                let y = w.add(pb[1].clone());
+                if w.collides(x, y) {
+                    return Err((
+                        at.clone(),
+                        format!("{a} starts overlapping {b}; move one of their starts"),
+                    ));
+                }
+            }
+        }
+        Ok(())
+    }
+}
+
+/// `min_speed ≤ speed ≤ max_speed`; the error names the key to locate.
+fn check_speeds(
+    who: &str,
+    speed: NonNegative,
+    min: NonNegative,
+    max: Positive,
+) -> Result<(), (&'static str, String)> {
+    let (speed, min, max) = (speed.get(), min.get(), max.get());
+    if min > max {
+        return Err((
+            "min_speed",
+            format!("{who}: min_speed ({min}) exceeds max_speed ({max}); expected min_speed ≤ max_speed"),
+        ));
+    }
+    if !(min..=max).contains(&speed) {
+        return Err((
+            "speed",
+            format!("{who}: the initial speed {speed} is outside [min_speed, max_speed] = [{min}, {max}]"),
+        ));
+    }
+    Ok(())
+}
+
+/// A route whose consecutive waypoints differ (no zero-length segment).
+fn check_route(what: &str, route: &[[Finite; 2]]) -> Result<(), String> {
+    for (i, w) in route.windows(2).enumerate() {
+        let (a, b) = (w[0], w[1]);
+        let d = (b[0].get() - a[0].get()).hypot(b[1].get() - a[1].get());
+        if d <= 1e-9 {
+            return Err(format!(
+                "{what}: waypoints {} and {} are both ({}, {}); expected distinct consecutive \
+                 waypoints (a zero-length segment has no direction)",
+                i + 1,
+                i + 2,
+                a[0].get(),
+                a[1].get()
+            ));
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
