@@ -142,6 +142,19 @@ fn encode_png(rgb: &[u8], w: u32, h: u32) -> Result<Vec<u8>, png::EncodingError>
     Ok(out)
 }
 
+impl FigureError {
+    /// Whether the user's input caused the error (exit 2): an unusable output path. Drawing,
+    /// encoding and font failures are this crate's (exit 1), as is a full disk.
+    pub fn is_user_error(&self) -> bool {
+        match self {
+            FigureError::BadStem(_) => true,
+            FigureError::Io { source, .. } => nearmiss_output::io_is_user_error(source),
+            FigureError::Write(e) => e.is_user_error(),
+            FigureError::Draw { .. } | FigureError::Png { .. } | FigureError::Font => false,
+        }
+    }
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use super::*;

@@ -40,3 +40,19 @@ pub enum LearnError {
         message: String,
     },
 }
+
+impl LearnError {
+    /// Whether the user's input caused the error (exit 2): unusable data, a learning rate that
+    /// diverges, a model or checkpoint file that does not fit, a path that cannot be used. A
+    /// full disk is not.
+    pub fn is_user_error(&self) -> bool {
+        match self {
+            LearnError::Data(_)
+            | LearnError::Diverged { .. }
+            | LearnError::Mismatch { .. }
+            | LearnError::ResumeMismatch { .. } => true,
+            LearnError::Write(e) => e.is_user_error(),
+            LearnError::Io { source, .. } => nearmiss_output::io_is_user_error(source),
+        }
+    }
+}

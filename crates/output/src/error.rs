@@ -51,19 +51,61 @@ impl OutputError {
         match self {
             Self::NotAFilePath(_) | Self::NotRegular { .. } | Self::ReadOnly(_) => true,
             Self::NoSpace(_) => false,
-            Self::Io { source, .. } => matches!(
-                source.kind(),
-                std::io::ErrorKind::NotFound
-                    | std::io::ErrorKind::PermissionDenied
-                    | std::io::ErrorKind::NotADirectory
-                    | std::io::ErrorKind::IsADirectory
-                    | std::io::ErrorKind::ReadOnlyFilesystem
-                    | std::io::ErrorKind::InvalidInput
-            ),
+            Self::Io { source, .. } => io_is_user_error(source),
         }
     }
 }
 
+/// Whether an I/O error on a path the user named is the user's to fix (exit 2): the path does
+/// not exist, is not allowed, is a directory, lies on a read-only file system, … A full disk,
+/// an exhausted quota, a hardware error or anything unrecognised is not (exit 1): the input was
+/// fine, the machine failed.
+///
+/// One rule for every crate.
+pub fn io_is_user_error(e: &std::io::Error) -> bool {
+    use std::io::ErrorKind as K;
+    matches!(
+        e.kind(),
+        K::NotFound
+            | K::PermissionDenied
+            | K::AlreadyExists
+            | K::IsADirectory
+            | K::NotADirectory
+            | K::DirectoryNotEmpty
+            | K::ReadOnlyFilesystem
+            | K::InvalidFilename
+            | K::InvalidInput
+            | K::InvalidData
+            | K::Unsupported
+    )
+}
+
 fn is_no_space(e: &std::io::Error) -> bool {
     e.kind() == std::io::ErrorKind::StorageFull || e.kind() == std::io::ErrorKind::QuotaExceeded
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::io::{Error, ErrorKind};
+
+    #[test]
+    fn io_errors_split_into_user_and_machine() {
+        for k in [
+            ErrorKind::NotFound,
+            ErrorKind::PermissionDenied,
+            ErrorKind::ReadOnlyFilesystem,
+        ] {
+            assert!(io_is_user_error(&Error::from(k)), "{k:?}");
+        }
+        for k in [
+            ErrorKind::StorageFull,
+            ErrorKind::QuotaExceeded,
+            ErrorKind::Other,
+        ] {
+            assert!(!io_is_user_error(&Error::from(k)), "{k:?}");
+        }
+        // ENOSPC as the OS reports it.
+        assert!(!io_is_user_error(&Error::from_raw_os_error(28)));
+    }
 }

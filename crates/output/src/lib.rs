@@ -24,7 +24,7 @@ mod hash;
 mod target;
 
 pub use clean::{clean_stale, clean_up_on_signals};
-pub use error::OutputError;
+pub use error::{io_is_user_error, OutputError};
 pub use hash::{sha256, sha256_file};
 
 use std::fs::File;

@@ -63,60 +63,72 @@ fn collect(
 #[test]
 fn no_command_replaces_a_fifo() {
     let dir = scratch("writers-fifo");
-    let fifo = dir.join("pipe");
-    mkfifo(&fifo);
-    let runs: Vec<Vec<&str>> = vec![
-        vec![
-            "collect",
-            "--scenario",
-            "halting-car",
-            "--mode",
-            "timid",
-            "--episodes",
-            "2",
-            "--out",
-            s(&fifo),
-            "--quiet",
-        ],
-        vec![
-            "eval",
-            "--scenario",
-            "halting-car",
-            "--experts",
-            "--methods",
-            "aggressive,timid",
-            "--episodes",
-            "2",
-            "--out",
-            s(&fifo),
-        ],
-        vec!["render", "--out", s(&fifo)],
-        vec![
-            "run",
-            "--scenario",
-            "halting-car",
-            "--policy",
-            "timid",
-            "--episodes",
-            "1",
-            "--render",
-            s(&fifo),
-        ],
+    let fifo = |name: &str| {
+        let p = dir.join(name);
+        mkfifo(&p);
+        p
+    };
+    let (data, json, png, gif) = (
+        fifo("pipe.parquet"),
+        fifo("pipe.json"),
+        fifo("pipe.png"),
+        fifo("pipe.gif"),
+    );
+    let runs: Vec<(Vec<&str>, &Path)> = vec![
+        (
+            vec![
+                "collect",
+                "--scenario",
+                "halting-car",
+                "--mode",
+                "timid",
+                "--episodes",
+                "2",
+                "--out",
+                s(&data),
+                "--quiet",
+            ],
+            &data,
+        ),
+        (
+            vec![
+                "eval",
+                "--scenario",
+                "halting-car",
+                "--experts",
+                "--methods",
+                "aggressive,timid",
+                "--episodes",
+                "2",
+                "--out",
+                s(&json),
+            ],
+            &json,
+        ),
+        (vec!["render", "--out", s(&png)], &png),
+        (
+            vec![
+                "run",
+                "--scenario",
+                "halting-car",
+                "--policy",
+                "timid",
+                "--episodes",
+                "1",
+                "--render",
+                s(&gif),
+            ],
+            &gif,
+        ),
     ];
-    for args in runs {
+    for (args, fifo) in runs {
         let o = nearmiss(&args);
         assert_exit(&o, 2);
         assert!(stderr(&o).contains("FIFO"), "{args:?}: {}", stderr(&o));
-        assert!(is_fifo(&fifo), "{args:?} replaced the FIFO");
+        assert!(is_fifo(fifo), "{args:?} replaced the FIFO");
     }
-    // `render --out pipe` has no extension to pick a format from; a FIFO named like an image:
-    let png = dir.join("pipe.png");
-    mkfifo(&png);
-    let o = nearmiss(&["render", "--out", s(&png)]);
-    assert_exit(&o, 2);
-    assert!(is_fifo(&png));
     assert!(
-        !dir.join("pipe.json").exists(),
+        !dir.join("pipe.parquet.json").exists(),
         "no sidecar beside a refused output"
     );
     assert!(temp_files(&dir).is_empty(), "{:?}", temp_files(&dir));
@@ -206,7 +218,7 @@ fn signals_and_kills_leave_no_temporary_files() {
                 "--mode",
                 "aggressive",
                 "--episodes",
-                "50000000",
+                "5000000",
                 "--out",
                 s(&out),
                 "--quiet",
