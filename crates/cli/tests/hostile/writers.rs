@@ -280,13 +280,9 @@ fn train_il(epochs: &str, data: &[&Path], out: &Path, extra: &[&str]) -> std::pr
     nearmiss(&args)
 }
 
-/// Classes 4 and 5: a resume with other data, or with the same files in another order, is
-/// refused and says what differs; a checkpoint's weights that do not match its metadata
-/// (torn, or corrupt) are refused. Class 12: the same training gives the same bytes, at any
-/// thread count.
-#[test]
-fn resumes_refuse_other_inputs_and_torn_checkpoints() {
-    let dir = scratch("writers-resume");
+/// Demonstrations of both modes and a model trained on them, for the resume tests.
+fn trained(name: &str) -> (PathBuf, PathBuf, PathBuf, PathBuf, PathBuf) {
+    let dir = scratch(name);
     let a = dir.join("aggressive.parquet");
     let t = dir.join("timid.parquet");
     let t2 = dir.join("timid-2.parquet");
@@ -296,6 +292,14 @@ fn resumes_refuse_other_inputs_and_torn_checkpoints() {
     let model = dir.join("coil");
     assert_exit(&train_il("2", &[&a, &t], &model, &[]), 0);
 
+    (dir, a, t, t2, model)
+}
+
+/// Class 4: a resume with other data, or with the same files in another order, is refused and
+/// says what differs; the same inputs resume.
+#[test]
+fn resume_refuses_other_or_reordered_data() {
+    let (_dir, a, t, t2, model) = trained("writers-resume");
     for data in [[t.as_path(), a.as_path()], [a.as_path(), t2.as_path()]] {
         let o = train_il("3", &data, &model, &["--resume"]);
         assert_exit(&o, 2);
@@ -308,7 +312,13 @@ fn resumes_refuse_other_inputs_and_torn_checkpoints() {
     }
     // The same inputs resume.
     assert_exit(&train_il("3", &[&a, &t], &model, &["--resume"]), 0);
+}
 
+/// Class 5: checkpoint weights that do not match the hash their metadata names (torn by a kill
+/// between two writes, or corrupt) are refused.
+#[test]
+fn torn_or_corrupt_checkpoints_are_refused() {
+    let (_dir, a, t, _t2, model) = trained("writers-torn");
     // A torn checkpoint: the weights its metadata names were replaced after it was written.
     let ck = model.join("checkpoints");
     let weights = std::fs::read_dir(&ck)
@@ -333,7 +343,13 @@ fn resumes_refuse_other_inputs_and_torn_checkpoints() {
         "{}",
         stderr(&o)
     );
+}
 
+/// Class 12: identical trainings give identical model files at any thread count (burn writes
+/// its safetensors header in hash order).
+#[test]
+fn identical_trainings_give_identical_model_files() {
+    let (dir, a, t, _t2, _model) = trained("writers-bytes");
     // Class 12: identical training, identical files (burn's header order is not).
     let mut files = Vec::new();
     for threads in ["1", "2", "2"] {
