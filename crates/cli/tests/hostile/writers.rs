@@ -326,12 +326,11 @@ fn torn_or_corrupt_checkpoints_are_refused() {
         .flatten()
         .map(|e| e.path())
         .find(|p| {
-            p.file_name()
-                .unwrap()
-                .to_string_lossy()
-                .starts_with("weights-")
+            // (Named weights-EPOCH.safetensors now, checkpoint.safetensors before.)
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            name.ends_with(".safetensors") && !name.contains("best")
         })
-        .expect("a weights file named by the checkpoint");
+        .expect("the checkpoint's latest weights");
     let mut bytes = std::fs::read(&weights).unwrap();
     let last = bytes.len() - 1;
     bytes[last] ^= 0x01;
