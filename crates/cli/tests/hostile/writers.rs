@@ -310,8 +310,12 @@ fn resume_refuses_other_or_reordered_data() {
             stderr(&o)
         );
     }
-    // The same inputs resume.
+    // The same inputs resume, and the resume clears what a killed run left half-written
+    // (class 6).
+    let stale = model.join("checkpoints/.weights-3.safetensors.nearmiss-4294967294-0.tmp");
+    std::fs::write(&stale, b"half").unwrap();
     assert_exit(&train_il("3", &[&a, &t], &model, &["--resume"]), 0);
+    assert!(!stale.exists());
 }
 
 /// Class 5: checkpoint weights that do not match the hash their metadata names (torn by a kill
