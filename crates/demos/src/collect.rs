@@ -16,11 +16,15 @@
 //! expert's labels, not the applied actions.
 //!
 //! The data file and its sidecar are written to temporary files next to their targets and
-//! renamed into place only when complete.
+//! renamed into place only when complete, the sidecar last: it records the data file's SHA-256
+//! (computed while writing), so a data file is only ever accepted beside the sidecar written
+//! for it.
 
 use crate::atomic::TempFile;
 use crate::schema::{self, SETTINGS};
-use crate::sidecar::{self, ActionInfo, ObservationInfo, ScenarioInfo, Sidecar, METADATA_KEY};
+use crate::sidecar::{
+    self, ActionInfo, HashingWriter, ObservationInfo, ScenarioInfo, Sidecar, METADATA_KEY,
+};
 use crate::{DemosError, FORMAT, FORMAT_VERSION};
 use arrow_array::types::UInt8Type;
 use arrow_array::{
@@ -159,6 +163,7 @@ fn sidecar_for(scenario: &Scenario, config: &CollectConfig) -> Sidecar {
         chunk_episodes: config.chunk_episodes,
         compression: format!("zstd({})", config.zstd_level),
         driver: None,
+        data: None,
     }
 }
 
@@ -398,7 +403,8 @@ pub fn collect(
         source,
     };
     let mut writer = ArrowWriter::try_new(
-        BufWriter::with_capacity(1 << 20, data_file),
+        // Hashed as written: the sidecar records the SHA-256 (see `sidecar`).
+        BufWriter::with_capacity(1 << 20, HashingWriter::new(data_file)),
         Arc::clone(&schema),
         Some(props),
     )
@@ -465,8 +471,13 @@ pub fn collect(
     writer.append_key_value_metadata(KeyValue::new(METADATA_KEY.to_string(), json));
     // Writes the last row group and the footer.
     let buf = writer.into_inner().map_err(parquet_err)?;
-    let file = buf.into_inner().map_err(|e| io_err(e.into_error()))?;
+    let (file, checksum) = buf
+        .into_inner()
+        .map_err(|e| io_err(e.into_error()))?
+        .finish();
     file.sync_all().map_err(io_err)?;
+    // Only in the sidecar file: the embedded copy (above) cannot hold its own file's hash.
+    sidecar.data = Some(checksum);
     let bytes = file.metadata().map_err(io_err)?.len();
     drop(file);
 

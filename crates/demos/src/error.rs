@@ -81,6 +81,31 @@ pub enum DemosError {
         /// Its `format_version`.
         version: u32,
     },
+    /// The sidecar predates the data checksum (format version 1): its data cannot be verified.
+    #[error("{}: written by an older nearmiss (sidecar format version 1) without a checksum of the data, so the data cannot be verified; re-collect it with `nearmiss collect` (the same seed gives the same episodes)", path.display())]
+    Unverifiable {
+        /// The sidecar file.
+        path: PathBuf,
+    },
+    /// A value in the data is outside what the sidecar allows (an action outside the bounds, a
+    /// non-finite observation).
+    #[error("{}: column {column}, row {row} (episode {episode}, step {step}): {value:?} {expected}", path.display())]
+    BadValue {
+        /// The data file.
+        path: PathBuf,
+        /// The column.
+        column: String,
+        /// The row, from 0.
+        row: u64,
+        /// The row's episode.
+        episode: u64,
+        /// The row's step.
+        step: u32,
+        /// The value found.
+        value: f32,
+        /// What was expected instead.
+        expected: String,
+    },
     /// The data file and its sidecar disagree, or the data file is inconsistent.
     #[error("{}: does not match its sidecar: {what}", path.display())]
     Mismatch {

@@ -7,7 +7,10 @@
 //!
 //! pandas and polars read the files natively (`pd.read_parquet`, `pl.read_parquet`); the
 //! sidecar (`FILE.parquet.json`) says which scenario, seed, mode and observation layout the
-//! rows come from.
+//! rows come from, and the size and SHA-256 of the data file, which the reader verifies: a
+//! corrupt file, or a data file beside another file's sidecar, is refused before it is parsed.
+//! The reader also checks the values: actions within the sidecar's bounds, observations
+//! finite, naming the file, column and row of the first bad value.
 
 mod atomic;
 pub mod collect;
@@ -19,9 +22,10 @@ pub mod sidecar;
 pub use collect::{collect, mode_index, CollectConfig, CollectSummary, Driver};
 pub use error::DemosError;
 pub use read::{read_demos, read_sidecar, Demos};
-pub use sidecar::{fnv1a64, sidecar_path, Sidecar};
+pub use sidecar::{fnv1a64, sha256_hex, sidecar_path, DataChecksum, Sidecar};
 
 /// The sidecar's `format`.
 pub const FORMAT: &str = "nearmiss-demos";
 /// The sidecar's `format_version`: bumped whenever the columns or the sidecar change.
-pub const FORMAT_VERSION: u32 = 1;
+/// Version 2 added [`sidecar::DataChecksum`] (size and SHA-256 of the data file).
+pub const FORMAT_VERSION: u32 = 2;

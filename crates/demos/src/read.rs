@@ -1,7 +1,7 @@
 //! Reading a demonstrations file back, checked against its sidecar.
 
 use crate::schema;
-use crate::sidecar::{sidecar_path, Sidecar, METADATA_KEY};
+use crate::sidecar::{checksum_file, sidecar_path, Sidecar, METADATA_KEY};
 use crate::{DemosError, FORMAT, FORMAT_VERSION};
 use arrow_array::cast::AsArray;
 use arrow_array::types::{Float32Type, UInt32Type, UInt64Type, UInt8Type};
@@ -78,6 +78,9 @@ pub fn read_sidecar(data: &Path) -> Result<Sidecar, DemosError> {
         .get("format_version")
         .and_then(|v| v.as_u64())
         .unwrap_or(0) as u32;
+    if format == FORMAT && version == 1 {
+        return Err(DemosError::Unverifiable { path });
+    }
     if format != FORMAT || version != FORMAT_VERSION {
         return Err(DemosError::UnsupportedFormat {
             path,
@@ -89,14 +92,39 @@ pub fn read_sidecar(data: &Path) -> Result<Sidecar, DemosError> {
 }
 
 /// Reads the demonstrations file `path` and its sidecar, refusing a file that is truncated or
-/// corrupt, or that does not match its sidecar (layout, row and episode counts, and the copy
-/// of the sidecar embedded in the file).
+/// corrupt or that does not match its sidecar (size and SHA-256, layout, row and episode
+/// counts, and the copy of the sidecar embedded in the file), and values the sidecar does not
+/// allow (actions outside its bounds, non-finite observations).
 pub fn read_demos(path: &Path) -> Result<Demos, DemosError> {
     let sidecar = read_sidecar(path)?;
     let mismatch = |what: String| DemosError::Mismatch {
         path: path.to_path_buf(),
         what,
     };
+    // The checksum first: a damaged file is reported as damaged, not as whatever the Parquet
+    // decoder makes of it (and a flipped byte inside a data page, which decodes, is caught).
+    let recorded = sidecar.data.clone().ok_or_else(|| {
+        mismatch(format!(
+            "the sidecar {} records no checksum of the data (`data`); re-collect it with `nearmiss collect`",
+            sidecar_path(path).display()
+        ))
+    })?;
+    let actual = checksum_file(path).map_err(|source| DemosError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    if actual.bytes != recorded.bytes {
+        return Err(mismatch(format!(
+            "the file has {} bytes, its sidecar records {}: the file is truncated or corrupt, or the sidecar belongs to another file; re-collect it",
+            actual.bytes, recorded.bytes
+        )));
+    }
+    if actual.sha256 != recorded.sha256 {
+        return Err(mismatch(format!(
+            "its SHA-256 is {}, its sidecar records {}: the file is corrupt, or the sidecar belongs to another file; re-collect it",
+            actual.sha256, recorded.sha256
+        )));
+    }
     let file = std::fs::File::open(path).map_err(|source| DemosError::Io {
         path: path.to_path_buf(),
         source,
@@ -177,7 +205,13 @@ pub fn read_demos(path: &Path) -> Result<Demos, DemosError> {
         })?;
     let embedded: Sidecar = serde_json::from_str(embedded)
         .map_err(|e| mismatch(format!("the file's embedded sidecar is unreadable: {e}")))?;
-    if embedded != sidecar {
+    // The embedded copy has no checksum (it cannot hash the file it is in).
+    if embedded
+        != (Sidecar {
+            data: None,
+            ..sidecar.clone()
+        })
+    {
         return Err(mismatch(format!(
             "the sidecar describes other data (sidecar: {} episodes, {} rows, mode {}, seed {}, components {:?}; file: {} episodes, {} rows, mode {}, seed {}, components {:?}); was one of them replaced?",
             sidecar.episodes, sidecar.rows, sidecar.mode, sidecar.seed, sidecar.observation.components,
@@ -253,7 +287,67 @@ pub fn read_demos(path: &Path) -> Result<Demos, DemosError> {
         )));
     }
     check_episodes(&demos).map_err(mismatch)?;
+    check_values(&demos, path)?;
     Ok(demos)
+}
+
+/// Actions within the sidecar's bounds (the scenario's: `collect` clips to them, and the
+/// experts that label clip too), observations finite. The first bad value is named by column
+/// and row.
+fn check_values(d: &Demos, path: &Path) -> Result<(), DemosError> {
+    let a = &d.sidecar.action;
+    let ordered = |lo: f64, hi: f64| lo.is_finite() && hi.is_finite() && lo <= hi;
+    if a.names != schema::ACTION
+        || a.low.len() != 2
+        || a.high.len() != 2
+        || !a.low.iter().zip(&a.high).all(|(&l, &h)| ordered(l, h))
+    {
+        return Err(DemosError::Mismatch {
+            path: path.to_path_buf(),
+            what: format!(
+                "the sidecar's action {:?} with bounds {:?}..{:?} is not (steer, accel) with finite ordered bounds",
+                a.names, a.low, a.high
+            ),
+        });
+    }
+    // Compared in f32, as stored: a clipped f64 rounds to within the rounded bounds.
+    let bounds = [
+        (a.low[0] as f32, a.high[0] as f32),
+        (a.low[1] as f32, a.high[1] as f32),
+    ];
+    let bad = |r: usize, column: &str, value: f32, expected: String| DemosError::BadValue {
+        path: path.to_path_buf(),
+        column: column.to_string(),
+        row: r as u64,
+        episode: d.episode[r],
+        step: d.step[r],
+        value,
+        expected,
+    };
+    let columns = &d.sidecar.observation.columns;
+    for r in 0..d.rows() {
+        if let Some(j) = d.observation(r).iter().position(|v| !v.is_finite()) {
+            return Err(bad(
+                r,
+                &columns[j],
+                d.observation(r)[j],
+                "is not a finite number; an observation must be".into(),
+            ));
+        }
+        for (k, v) in d.action(r).into_iter().enumerate() {
+            let (lo, hi) = bounds[k];
+            // (Also refuses NaN, which no comparison holds for.)
+            if !(lo..=hi).contains(&v) {
+                return Err(bad(
+                    r,
+                    schema::ACTION[k],
+                    v,
+                    format!("is outside the scenario's bounds [{lo}, {hi}]"),
+                ));
+            }
+        }
+    }
+    Ok(())
 }
 
 /// Episodes `0..episodes` appear in order, each with steps `0, 1, …`.

@@ -4,6 +4,14 @@
 //! `.json`, so `*.parquet` globs never pick it up), and the same JSON is embedded in the
 //! Parquet footer under the key [`METADATA_KEY`], so that a reader can tell a file from a
 //! stale or foreign sidecar.
+//!
+//! The sidecar (only the file next to the data, not the embedded copy, which cannot hold a
+//! hash of the file it is part of) also records the data file's size and SHA-256
+//! ([`DataChecksum`]). `collect` writes the sidecar last, after the data file is in place, so
+//! the sidecar commits the pair: a data file whose sidecar names another hash is corrupt, was
+//! replaced, or lost its own sidecar, and is refused. Sidecars of format version 1 have no
+//! hash; they are refused with a message to re-collect (collection is deterministic, so the
+//! same command gives the same episodes), since their data cannot be verified.
 
 use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
@@ -52,6 +60,90 @@ pub struct Sidecar {
     /// expert's actions (DAgger). Absent for plain expert demonstrations.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub driver: Option<String>,
+    /// Size and SHA-256 of the data file. Required in the sidecar file; absent from the copy
+    /// embedded in the Parquet footer.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub data: Option<DataChecksum>,
+}
+
+/// What the data file must hash to.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct DataChecksum {
+    /// Size of the data file, bytes.
+    pub bytes: u64,
+    /// SHA-256 of the data file's bytes, 64 lowercase hex digits.
+    pub sha256: String,
+}
+
+/// Lowercase hex of a SHA-256 digest.
+pub fn sha256_hex(digest: &[u8]) -> String {
+    digest.iter().map(|b| format!("{b:02x}")).collect()
+}
+
+/// A writer that hashes what passes through it (the data file as it is written, so that it is
+/// not read back).
+pub(crate) struct HashingWriter<W> {
+    inner: W,
+    hasher: sha2::Sha256,
+    bytes: u64,
+}
+
+impl<W> HashingWriter<W> {
+    pub(crate) fn new(inner: W) -> Self {
+        use sha2::Digest;
+        Self {
+            inner,
+            hasher: sha2::Sha256::new(),
+            bytes: 0,
+        }
+    }
+
+    /// The inner writer and the checksum of everything written.
+    pub(crate) fn finish(self) -> (W, DataChecksum) {
+        use sha2::Digest;
+        let sum = DataChecksum {
+            bytes: self.bytes,
+            sha256: sha256_hex(&self.hasher.finalize()),
+        };
+        (self.inner, sum)
+    }
+}
+
+impl<W: std::io::Write> std::io::Write for HashingWriter<W> {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        use sha2::Digest;
+        let n = self.inner.write(buf)?;
+        self.hasher.update(&buf[..n]);
+        self.bytes += n as u64;
+        Ok(n)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.inner.flush()
+    }
+}
+
+/// The checksum of the file at `path`, read in 1 MiB pieces.
+pub(crate) fn checksum_file(path: &Path) -> std::io::Result<DataChecksum> {
+    use sha2::Digest;
+    use std::io::Read;
+    let mut file = std::fs::File::open(path)?;
+    let mut hasher = sha2::Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    let mut bytes = 0u64;
+    loop {
+        let n = file.read(&mut buf)?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+        bytes += n as u64;
+    }
+    Ok(DataChecksum {
+        bytes,
+        sha256: sha256_hex(&hasher.finalize()),
+    })
 }
 
 /// Where the scenario came from.
@@ -116,6 +208,23 @@ mod tests {
             PathBuf::from("d/a.parquet.json")
         );
         assert_eq!(sidecar_path(Path::new("a")), PathBuf::from("a.json"));
+    }
+
+    #[test]
+    fn hashing_writer_agrees_with_hashing_the_file() {
+        use std::io::Write;
+        let path = std::env::temp_dir().join(format!("nearmiss-sha-{}", std::process::id()));
+        let mut w = HashingWriter::new(std::fs::File::create(&path).unwrap());
+        w.write_all(b"abc").unwrap();
+        let (_, sum) = w.finish();
+        // FIPS 180-2's test vector for "abc".
+        assert_eq!(
+            sum.sha256,
+            "ba7816bf8f01cfea414140de5dae2223b00361a396177a9cb410ff61f20015ad"
+        );
+        assert_eq!(sum, checksum_file(&path).unwrap());
+        assert_eq!(sum.bytes, 3);
+        std::fs::remove_file(&path).unwrap();
     }
 
     #[test]

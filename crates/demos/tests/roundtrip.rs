@@ -197,14 +197,31 @@ fn reader_refuses_a_truncated_file() {
     for keep in [bytes.len() / 2, bytes.len() - 3, 5, 0] {
         std::fs::write(&out, &bytes[..keep]).unwrap();
         let e = read_demos(&out).unwrap_err();
-        assert!(matches!(e, DemosError::Parquet { .. }), "kept {keep}: {e}");
+        assert!(matches!(e, DemosError::Mismatch { .. }), "kept {keep}: {e}");
         let msg = e.to_string();
         assert!(
-            msg.contains("demos.parquet") && msg.contains("truncated or corrupt"),
+            msg.contains("demos.parquet")
+                && msg.contains(&format!("the file has {keep} bytes"))
+                && msg.contains("truncated or corrupt"),
             "{msg}"
         );
     }
+    // Without the sidecar's checksum in the way, the Parquet reader refuses it too.
+    let mut sidecar: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(sidecar_path(&out)).unwrap()).unwrap();
+    let keep = bytes.len() / 2;
+    std::fs::write(&out, &bytes[..keep]).unwrap();
+    sidecar["data"]["bytes"] = keep.into();
+    sidecar["data"]["sha256"] = sha256(&bytes[..keep]).into();
+    std::fs::write(sidecar_path(&out), sidecar.to_string()).unwrap();
+    let e = read_demos(&out).unwrap_err();
+    assert!(matches!(e, DemosError::Parquet { .. }), "{e}");
     std::fs::remove_dir_all(&d).unwrap();
+}
+
+fn sha256(bytes: &[u8]) -> String {
+    use sha2::Digest;
+    nearmiss_demos::sha256_hex(&sha2::Sha256::digest(bytes))
 }
 
 fn edit_sidecar(out: &Path, edit: impl FnOnce(&mut serde_json::Value)) {

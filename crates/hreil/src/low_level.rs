@@ -32,6 +32,9 @@ pub enum ModelError {
         /// What does not fit.
         message: String,
     },
+    /// The model just trained would not load (a bug): nothing was written.
+    #[error("internal error: the trained model would not load, so nothing was written ({0}); please report this")]
+    Unloadable(String),
     /// A file could not be read.
     #[error("{path}: {source}")]
     Io {
@@ -131,6 +134,20 @@ pub fn train_low_level(
         ));
     }
     let branches = if plain { 1 } else { scenario.mode_count() };
+    let names: Vec<String> = if plain {
+        vec!["il".into()]
+    } else {
+        scenario
+            .spec
+            .mode_names()
+            .iter()
+            .map(|s| s.to_string())
+            .collect()
+    };
+    // Refuse before training (and before creating `out`) a branch that could not be
+    // validated: its card would have no validation L1 and nothing could load it.
+    nearmiss_learn::imitation::split(ds, branches, config)
+        .map_err(|e| too_few_episodes(e, &names, &files, plain, config))?;
     let b = scenario.spec.action;
     let heads = Heads {
         branches,
@@ -154,16 +171,6 @@ pub fn train_low_level(
         checkpointing,
         on_progress,
     )?;
-    let names: Vec<String> = if plain {
-        vec!["il".into()]
-    } else {
-        scenario
-            .spec
-            .mode_names()
-            .iter()
-            .map(|s| s.to_string())
-            .collect()
-    };
     let kept = &trained.log[trained
         .best_epoch
         .saturating_sub(1)
@@ -184,8 +191,6 @@ pub fn train_low_level(
         data: files,
         nearmiss_version: env!("CARGO_PKG_VERSION").into(),
     };
-    // Weights first, the card last: a directory with a card is complete.
-    write_atomically(&out.join("model.safetensors"), &trained.weights)?;
     let mut csv = String::from("epoch,train_loss,validation_loss");
     for n in &names {
         csv.push_str(&format!(",validation_l1_{n}"));
@@ -201,16 +206,84 @@ pub fn train_low_level(
         }
         csv.push_str(&format!(",{},{}\n", e.seconds, e.samples_per_sec));
     }
-    write_atomically(&out.join("training.csv"), csv.as_bytes())?;
-    write_atomically(
-        &out.join("model.json"),
-        &serde_json::to_vec_pretty(&card).expect("serialisable"),
-    )?;
+    write_model(out, scenario, &card, &trained.weights, &csv)?;
     Ok(TrainSummary {
         card,
         samples: ds.len(),
         trained,
     })
+}
+
+/// Writes a model directory: weights, training log, card. The very bytes about to be written
+/// go through the loader first, so that a card that `run --policy mode:…` or `train-hl` would
+/// refuse is never written ([`ModelError::Unloadable`], and nothing is written).
+fn write_model(
+    out: &Path,
+    scenario: &Scenario,
+    card: &ModelCard,
+    weights: &[u8],
+    csv: &str,
+) -> Result<(), ModelError> {
+    let card_json = serde_json::to_vec_pretty(card).expect("serialisable");
+    LowLevelModel::from_bytes(
+        &card_json,
+        &out.join("model.json").display().to_string(),
+        weights,
+        &out.join("model.safetensors").display().to_string(),
+        scenario,
+    )
+    .map_err(|e| ModelError::Unloadable(e.to_string()))?;
+    // Weights first, the card last: a directory with a card is complete.
+    write_atomically(&out.join("model.safetensors"), weights)?;
+    write_atomically(&out.join("training.csv"), csv.as_bytes())?;
+    write_atomically(&out.join("model.json"), &card_json)?;
+    Ok(())
+}
+
+/// Names the branch (mode) of a [`nearmiss_learn::LearnError::TooFewGroups`] and says what to
+/// collect; other errors pass through.
+fn too_few_episodes(
+    e: nearmiss_learn::LearnError,
+    names: &[String],
+    files: &[DataFile],
+    plain: bool,
+    config: &TrainConfig,
+) -> ModelError {
+    let nearmiss_learn::LearnError::TooFewGroups {
+        branch,
+        groups,
+        needed,
+    } = e
+    else {
+        return e.into();
+    };
+    let name = names.get(branch).map_or("?", String::as_str);
+    let percent = config.validation_fraction * 100.0;
+    let message = if groups == 0 {
+        let given: Vec<&str> = files.iter().map(|f| f.mode.as_str()).collect();
+        format!(
+            "no demonstrations of mode {name} (the files given demonstrate {given:?}); every mode \
+             needs its own: collect them with `nearmiss collect --mode {name} --episodes N` \
+             (N ≥ {needed}) and add that file with --data"
+        )
+    } else {
+        let what = if plain {
+            "the data".to_string()
+        } else {
+            let of: Vec<&str> = files
+                .iter()
+                .filter(|f| f.mode == name)
+                .map(|f| f.path.as_str())
+                .collect();
+            format!("mode {name} ({})", of.join(", "))
+        };
+        format!(
+            "{what} has {groups} episodes; training holds out {percent}% of each mode's episodes \
+             for validation and needs at least {needed} episodes per mode: collect more with \
+             `nearmiss collect --episodes {needed}` or more"
+        )
+    };
+    mismatch("--data", message)
 }
 
 /// A loaded low-level model.
@@ -223,7 +296,9 @@ pub struct LowLevelModel {
 
 impl LowLevelModel {
     /// Loads the model in `dir`, refusing one made for another scenario, observation layout or
-    /// action bounds, and corrupt files.
+    /// action bounds, a card that contradicts itself or holds unusable numbers (a missing,
+    /// negative or non-finite validation L1 or normaliser entry), and corrupt or misshapen
+    /// weights (checked against the card before anything is allocated).
     pub fn load(dir: &Path, scenario: &Scenario) -> Result<Self, ModelError> {
         let card_path = dir.join("model.json");
         let p = card_path.display().to_string();
@@ -231,69 +306,31 @@ impl LowLevelModel {
             path: p.clone(),
             source,
         })?;
-        let card: ModelCard = serde_json::from_slice(&bytes)
-            .map_err(|e| mismatch(&p, format!("not a model card: {e}")))?;
-        if card.format != FORMAT {
-            return Err(mismatch(
-                &p,
-                format!("unknown model format {:?} (expected {FORMAT})", card.format),
-            ));
-        }
-        if card.scenario != scenario.name() {
-            return Err(mismatch(
-                &p,
-                format!(
-                    "the model was trained for scenario {:?}, not {:?}",
-                    card.scenario,
-                    scenario.name()
-                ),
-            ));
-        }
-        if card.observation != scenario.component_names() {
-            return Err(mismatch(
-                &p,
-                format!(
-                    "the model's observation layout {:?} differs from the scenario's {:?}",
-                    card.observation,
-                    scenario.component_names()
-                ),
-            ));
-        }
-        let b = scenario.spec.action;
-        let bounds = (
-            vec![b.steering.lo as f32, b.acceleration.lo as f32],
-            vec![b.steering.hi as f32, b.acceleration.hi as f32],
-        );
-        if (
-            card.shape.output_low.clone(),
-            card.shape.output_high.clone(),
-        ) != bounds
-        {
-            return Err(mismatch(
-                &p,
-                "the model's action bounds differ from the scenario's",
-            ));
-        }
-        if card.shape.inputs != card.observation.len()
-            || card.normalizer.mean.len() != card.shape.inputs
-            || card.branches.len() != card.shape.branches
-        {
-            return Err(mismatch(
-                &p,
-                "the card contradicts itself (input or branch counts)",
-            ));
-        }
+        let card = check_card(&bytes, &p, scenario)?;
         let wpath = dir.join("model.safetensors");
         let weights = std::fs::read(&wpath).map_err(|source| ModelError::Io {
             path: wpath.display().to_string(),
             source,
         })?;
-        let net = load_inference(&card.shape, &weights).map_err(|e| {
-            mismatch(
-                wpath.display().to_string(),
-                format!("corrupt or mismatched weights: {e}"),
-            )
-        })?;
+        Self::with_weights(card, &weights, &wpath.display().to_string())
+    }
+
+    /// [`LowLevelModel::load`] of a card and weights in memory (`card_path` and `weights_path`
+    /// name them in errors): what `train_low_level` checks before it writes them.
+    pub fn from_bytes(
+        card: &[u8],
+        card_path: &str,
+        weights: &[u8],
+        weights_path: &str,
+        scenario: &Scenario,
+    ) -> Result<Self, ModelError> {
+        let card = check_card(card, card_path, scenario)?;
+        Self::with_weights(card, weights, weights_path)
+    }
+
+    fn with_weights(card: ModelCard, weights: &[u8], wpath: &str) -> Result<Self, ModelError> {
+        let net = load_inference(&card.shape, weights)
+            .map_err(|e| mismatch(wpath, format!("corrupt or mismatched weights: {e}")))?;
         Ok(Self {
             card,
             net: Arc::new(net),
@@ -315,6 +352,136 @@ impl LowLevelModel {
             input: vec![0.0; self.card.shape.inputs],
         }
     }
+}
+
+/// Parses a model card and checks it against `scenario` and against itself.
+fn check_card(bytes: &[u8], p: &str, scenario: &Scenario) -> Result<ModelCard, ModelError> {
+    let card: ModelCard =
+        serde_json::from_slice(bytes).map_err(|e| mismatch(p, format!("not a model card: {e}")))?;
+    if card.format != FORMAT {
+        return Err(mismatch(
+            p,
+            format!("unknown model format {:?} (expected {FORMAT})", card.format),
+        ));
+    }
+    if card.scenario != scenario.name() {
+        return Err(mismatch(
+            p,
+            format!(
+                "the model was trained for scenario {:?}, not {:?}",
+                card.scenario,
+                scenario.name()
+            ),
+        ));
+    }
+    if card.observation != scenario.component_names() {
+        return Err(mismatch(
+            p,
+            format!(
+                "the model's observation layout {:?} differs from the scenario's {:?}",
+                card.observation,
+                scenario.component_names()
+            ),
+        ));
+    }
+    let b = scenario.spec.action;
+    let bounds = (
+        vec![b.steering.lo as f32, b.acceleration.lo as f32],
+        vec![b.steering.hi as f32, b.acceleration.hi as f32],
+    );
+    if (
+        card.shape.output_low.clone(),
+        card.shape.output_high.clone(),
+    ) != bounds
+    {
+        return Err(mismatch(
+            p,
+            "the model's action bounds differ from the scenario's",
+        ));
+    }
+    let modes: Vec<String> = scenario
+        .spec
+        .mode_names()
+        .iter()
+        .map(|s| s.to_string())
+        .collect();
+    let expected_branches = match card.kind.as_str() {
+        "branched" => modes,
+        "plain" => vec!["il".to_string()],
+        k => {
+            return Err(mismatch(
+                p,
+                format!("unknown model kind {k:?} (expected \"branched\" or \"plain\")"),
+            ))
+        }
+    };
+    if card.branches != expected_branches {
+        return Err(mismatch(
+            p,
+            format!(
+                "a {} model of this scenario has the branches {expected_branches:?}, the card lists {:?}",
+                card.kind, card.branches
+            ),
+        ));
+    }
+    let inputs = card.shape.inputs;
+    if inputs != card.observation.len()
+        || card.normalizer.mean.len() != inputs
+        || card.normalizer.std.len() != inputs
+        || card.branches.len() != card.shape.branches
+        || card.validation_l1.len() != card.shape.branches
+    {
+        return Err(mismatch(
+            p,
+            format!(
+                "the card contradicts itself: {} observation components, shape.inputs {inputs}, \
+                 normalizer.mean {} and normalizer.std {} entries; {} branches, shape.branches {}, \
+                 validation_l1 {} entries",
+                card.observation.len(),
+                card.normalizer.mean.len(),
+                card.normalizer.std.len(),
+                card.branches.len(),
+                card.shape.branches,
+                card.validation_l1.len()
+            ),
+        ));
+    }
+    // A zero, negative or non-finite scale, or a non-finite mean, turns every input into
+    // NaN or ±inf, and the policy would drive on garbage without a word.
+    for (k, (&m, &sd)) in card
+        .normalizer
+        .mean
+        .iter()
+        .zip(&card.normalizer.std)
+        .enumerate()
+    {
+        // (Training never stores a std below 1e-6: `Normalizer::fit` uses 1 for a constant.)
+        if !m.is_finite() || !(sd.is_finite() && sd >= 1e-6) {
+            return Err(mismatch(
+                p,
+                format!(
+                    "normalizer entry {k} ({}): mean {m}, std {sd}; expected a finite mean and a \
+                     finite std of at least 1e-6",
+                    card.observation[k]
+                ),
+            ));
+        }
+    }
+    if let Some((k, v)) = card
+        .validation_l1
+        .iter()
+        .enumerate()
+        .find(|(_, v)| !(v.is_finite() && **v >= 0.0))
+    {
+        return Err(mismatch(
+            p,
+            format!(
+                "validation_l1 of branch {} is {v}; expected a finite non-negative number",
+                card.branches[k]
+            ),
+        ));
+    }
+    Ok(card)
 }
 
 /// One branch of a learned network, driving.
@@ -346,4 +513,228 @@ impl Policy for LearnedPolicy {
 
     /// A network has no memory: nothing to keep current.
     fn observe(&mut self, _obs: &Observation, _rng: &mut nearmiss_scenarios::rng::Rng) {}
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scenario() -> Scenario {
+        Scenario::builtin("halting-car").unwrap().unwrap()
+    }
+
+    fn tmp(name: &str) -> std::path::PathBuf {
+        let d =
+            std::env::temp_dir().join(format!("nearmiss-lowlevel-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    /// Demonstrations made up for halting-car: `episodes[m]` episodes of 8 steps for mode `m`.
+    fn made_up(s: &Scenario, episodes: &[u64]) -> (Dataset, Vec<DataFile>) {
+        let d = s.layout.len();
+        let mut ds = Dataset {
+            inputs: d,
+            outputs: 2,
+            ..Default::default()
+        };
+        let mut files = Vec::new();
+        for (m, &n) in episodes.iter().enumerate() {
+            for e in 0..n {
+                for k in 0..8 {
+                    ds.x.extend(
+                        (0..d).map(|j| (j as f32 + k as f32 * 0.1 + e as f32 * 0.01).sin()),
+                    );
+                    ds.y.extend([0.0, if m == 0 { 1.0 } else { -1.0 }]);
+                    ds.branch.push(m as u8);
+                    ds.group.push(((m as u64) << 40) | e);
+                }
+            }
+            files.push(DataFile {
+                path: format!("{m}.parquet"),
+                fnv1a64: "0".repeat(16),
+                mode: s.spec.mode_names()[m].to_string(),
+                rows: n * 8,
+                episodes: n,
+            });
+        }
+        (ds, files)
+    }
+
+    fn quick(seed: u64) -> TrainConfig {
+        TrainConfig {
+            max_epochs: 1,
+            samples_per_epoch: 256,
+            trunk_hidden: 8,
+            branch_hidden: 8,
+            seed,
+            ..Default::default()
+        }
+    }
+
+    fn train_into(
+        s: &Scenario,
+        episodes: &[u64],
+        out: &Path,
+        seed: u64,
+    ) -> Result<TrainSummary, ModelError> {
+        let (ds, files) = made_up(s, episodes);
+        train_low_level(s, &ds, files, out, false, &quick(seed), false, |_| {})
+    }
+
+    /// One mode's data only, or too few episodes of a mode: refused before training, with
+    /// the mode named and what to collect, and nothing written.
+    #[test]
+    fn refuses_before_training_a_mode_without_enough_episodes() {
+        let s = scenario();
+        let out = tmp("refuse");
+        let (ds, mut files) = made_up(&s, &[20, 0]);
+        files.pop();
+        let e = train_low_level(&s, &ds, files, &out, false, &quick(0), false, |_| {})
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("no demonstrations of mode timid") && e.contains("--mode timid"),
+            "{e}"
+        );
+        assert!(!out.exists(), "nothing written");
+        let e = train_into(&s, &[20, 4], &out, 0).unwrap_err().to_string();
+        assert!(
+            e.contains("mode timid (1.parquet) has 4 episodes")
+                && e.contains("at least 10 episodes"),
+            "{e}"
+        );
+        assert!(!out.exists(), "nothing written");
+    }
+
+    /// Every card train_low_level writes loads, for few episodes and any seed (with 20–30
+    /// episodes per mode, the old split left a branch without validation in about one seed
+    /// in four).
+    #[test]
+    fn every_card_written_loads() {
+        let s = scenario();
+        for (seed, n) in [(0, 10), (1, 20), (2, 25), (3, 30), (4, 20), (5, 12)] {
+            let out = tmp(&format!("loads-{seed}"));
+            let summary = train_into(&s, &[n, n], &out, seed).unwrap();
+            let model = LowLevelModel::load(&out, &s).unwrap_or_else(|e| panic!("{e}"));
+            assert_eq!(model.card, summary.card);
+            assert!(model.card.validation_l1.iter().all(|v| v.is_finite()));
+            std::fs::remove_dir_all(&out).unwrap();
+        }
+    }
+
+    /// A card the loader would refuse is not written at all.
+    #[test]
+    fn an_unloadable_card_is_never_written() {
+        let s = scenario();
+        let out = tmp("unloadable");
+        let summary = train_into(&s, &[12, 12], &out, 0).unwrap();
+        let weights = std::fs::read(out.join("model.safetensors")).unwrap();
+        std::fs::remove_dir_all(&out).unwrap();
+        std::fs::create_dir_all(&out).unwrap();
+        let mut card = summary.card.clone();
+        card.validation_l1[1] = f64::NAN;
+        let e = write_model(&out, &s, &card, &weights, "").unwrap_err();
+        assert!(matches!(e, ModelError::Unloadable(_)), "{e}");
+        assert!(e.to_string().contains("nothing was written"), "{e}");
+        assert_eq!(std::fs::read_dir(&out).unwrap().count(), 0);
+        write_model(&out, &s, &summary.card, &weights, "").unwrap();
+        LowLevelModel::load(&out, &s).unwrap();
+        std::fs::remove_dir_all(&out).unwrap();
+    }
+
+    /// Cards with unusable numbers or an absurd shape, and weights with NaN, are refused at
+    /// load (the shape before anything the size of the network is allocated).
+    #[test]
+    fn bad_numbers_in_cards_and_weights_are_refused() {
+        let s = scenario();
+        let out = tmp("bad-numbers");
+        train_into(&s, &[12, 12], &out, 0).unwrap();
+        let card_path = out.join("model.json");
+        let original = std::fs::read_to_string(&card_path).unwrap();
+        let edit = |f: &dyn Fn(&mut serde_json::Value)| {
+            let mut v: serde_json::Value = serde_json::from_str(&original).unwrap();
+            f(&mut v);
+            std::fs::write(&card_path, serde_json::to_string(&v).unwrap()).unwrap();
+            LowLevelModel::load(&out, &s).unwrap_err().to_string()
+        };
+        type Edit = (&'static str, Box<dyn Fn(&mut serde_json::Value)>);
+        let cases: Vec<Edit> = vec![
+            (
+                "normalizer.std 4",
+                Box::new(|v| {
+                    v["normalizer"]["std"].as_array_mut().unwrap().pop();
+                }),
+            ),
+            (
+                "std -1",
+                Box::new(|v| v["normalizer"]["std"][2] = (-1.0).into()),
+            ),
+            (
+                "std 0",
+                Box::new(|v| v["normalizer"]["std"][2] = 0.0.into()),
+            ),
+            // Beyond f32: refused by the parser.
+            (
+                "number out of range",
+                Box::new(|v| v["normalizer"]["std"][0] = 1e39.into()),
+            ),
+            (
+                "std 0.000000001",
+                Box::new(|v| v["normalizer"]["std"][1] = 1e-9.into()),
+            ),
+            (
+                "validation_l1 of branch timid is -1",
+                Box::new(|v| v["validation_l1"][1] = (-1.0).into()),
+            ),
+            (
+                "validation_l1 1 entries",
+                Box::new(|v| {
+                    v["validation_l1"].as_array_mut().unwrap().pop();
+                }),
+            ),
+            (
+                "the card lists [\"timid\", \"aggressive\"]",
+                Box::new(|v| v["branches"] = serde_json::json!(["timid", "aggressive"])),
+            ),
+            (
+                "unknown model kind",
+                Box::new(|v| v["kind"] = "wide".into()),
+            ),
+            (
+                "trunk_hidden 1000000000000",
+                Box::new(|v| v["shape"]["trunk_hidden"] = 1_000_000_000_000u64.into()),
+            ),
+            (
+                "branch_hidden 18446744073709551615",
+                Box::new(|v| v["shape"]["branch_hidden"] = u64::MAX.into()),
+            ),
+            (
+                "tensor trunk.weight is F32 [5, 8]",
+                Box::new(|v| v["shape"]["trunk_hidden"] = 7.into()),
+            ),
+        ];
+        for (expected, f) in &cases {
+            let e = edit(f.as_ref());
+            assert!(e.contains(expected), "{expected}: {e}");
+        }
+        std::fs::write(&card_path, &original).unwrap();
+        LowLevelModel::load(&out, &s).unwrap();
+
+        // A NaN among the weights (the last 4 bytes are the last output bias).
+        let w = out.join("model.safetensors");
+        let bytes = std::fs::read(&w).unwrap();
+        let mut nan = bytes.clone();
+        let n = nan.len();
+        nan[n - 4..].copy_from_slice(&f32::NAN.to_le_bytes());
+        std::fs::write(&w, &nan).unwrap();
+        let e = LowLevelModel::load(&out, &s).unwrap_err().to_string();
+        assert!(
+            e.contains("non-finite") && e.contains("model.safetensors"),
+            "{e}"
+        );
+        std::fs::write(&w, &bytes).unwrap();
+        LowLevelModel::load(&out, &s).unwrap();
+        std::fs::remove_dir_all(&out).unwrap();
+    }
 }

@@ -205,13 +205,89 @@ pub struct Trained {
     pub stopped_early: bool,
 }
 
-/// Deterministic validation membership of a group.
-fn is_validation(group: u64, seed: u64, fraction: f64) -> bool {
+/// A group's place in the validation split: uniform in [0, 1), a hash of (group, seed).
+fn split_key(group: u64, seed: u64) -> f64 {
     let mut z = group ^ seed.rotate_left(29) ^ 0x9E37_79B9_7F4A_7C15;
     z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     z ^= z >> 31;
-    ((z >> 11) as f64 / (1u64 << 53) as f64) < fraction
+    (z >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Groups (episodes) a branch needs for [`split`]: enough that the held-out fraction is at
+/// least one group (`⌈1 / validation_fraction⌉`), and never fewer than two (one to train on,
+/// one to validate on).
+pub fn groups_needed(validation_fraction: f64) -> usize {
+    (1.0 / validation_fraction).ceil().max(2.0) as usize
+}
+
+/// Which samples train and which validate.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Split {
+    /// Training rows, ascending.
+    pub train: Vec<usize>,
+    /// Validation rows, ascending.
+    pub validation: Vec<usize>,
+}
+
+/// The validation split, by group: a group is held out when its hash key is below
+/// `validation_fraction`, so membership does not depend on the other groups. Every branch must
+/// have [`groups_needed`] groups, and ends with at least one group on each side: a branch the
+/// hash left without a validation group gives up its lowest-key group (without a training
+/// group, its highest-key one). A branch without validation samples would have no validation
+/// L1, and so a model card that cannot say how good that branch is.
+pub fn split(data: &Dataset, branches: usize, config: &TrainConfig) -> Result<Split, LearnError> {
+    let f = config.validation_fraction;
+    if !(f > 0.0 && f < 1.0) {
+        return Err(LearnError::Data(format!(
+            "validation_fraction must be in (0, 1), got {f}"
+        )));
+    }
+    let needed = groups_needed(f);
+    let mut per_branch: Vec<std::collections::BTreeSet<u64>> = vec![Default::default(); branches];
+    for (&b, &g) in data.branch.iter().zip(&data.group) {
+        if let Some(set) = per_branch.get_mut(b as usize) {
+            set.insert(g);
+        }
+    }
+    let mut held_out: std::collections::HashMap<u64, bool> = per_branch
+        .iter()
+        .flatten()
+        .map(|&g| (g, split_key(g, config.seed) < f))
+        .collect();
+    for (branch, groups) in per_branch.iter().enumerate() {
+        if groups.len() < needed {
+            return Err(LearnError::TooFewGroups {
+                branch,
+                groups: groups.len(),
+                needed,
+            });
+        }
+        let key = |g: &&u64| split_key(**g, config.seed);
+        let by_key = |a: &&u64, b: &&u64| key(a).total_cmp(&key(b));
+        if !groups.iter().any(|g| held_out[g]) {
+            let g = groups.iter().min_by(by_key).expect("non-empty");
+            held_out.insert(*g, true);
+        }
+        if groups.iter().all(|g| held_out[g]) {
+            let g = groups.iter().max_by(by_key).expect("non-empty");
+            held_out.insert(*g, false);
+        }
+    }
+    let (validation, train): (Vec<usize>, Vec<usize>) =
+        (0..data.len()).partition(|&r| held_out[&data.group[r]]);
+    // A group spanning branches could have been moved for one branch at another's expense.
+    for branch in 0..branches {
+        let sides = [&train, &validation]
+            .map(|rows| rows.iter().any(|&r| data.branch[r] as usize == branch));
+        if sides != [true, true] {
+            return Err(LearnError::Data(format!(
+                "branch {branch} has no {} samples: its groups are shared with other branches",
+                if sides[0] { "validation" } else { "training" }
+            )));
+        }
+    }
+    Ok(Split { train, validation })
 }
 
 /// The network's heads: how many branches, and the bounds of each output.
@@ -262,21 +338,25 @@ pub fn train(
             "branch index {b} with only {branches} branches"
         )));
     }
-    let (train_rows, mut val_rows): (Vec<usize>, Vec<usize>) = (0..data.len())
-        .partition(|&r| !is_validation(data.group[r], config.seed, config.validation_fraction));
-    if train_rows.is_empty() {
-        return Err(LearnError::Data(
-            "the validation split left no training samples".into(),
-        ));
+    if data.group.len() != data.len() {
+        return Err(LearnError::Data("inconsistent dataset dimensions".into()));
     }
-    if val_rows.is_empty() {
-        // Too few groups to hold any out: validate on the training samples.
-        val_rows = train_rows.clone();
-    }
+    let Split {
+        train: train_rows,
+        validation: mut val_rows,
+    } = split(data, branches, config)?;
     let mut rng = ChaCha8Rng::seed_from_u64(config.seed);
     if val_rows.len() > config.validation_samples {
         val_rows.shuffle(&mut rng);
-        val_rows.truncate(config.validation_samples);
+        let dropped = val_rows.split_off(config.validation_samples.max(1));
+        // A branch with few validation samples among many could lose them all to the cut:
+        // give it back some of its own, so every branch keeps a validation L1.
+        for b in 0..branches as u8 {
+            if !val_rows.iter().any(|&r| data.branch[r] == b) {
+                let share = (config.validation_samples / branches).max(1);
+                val_rows.extend(dropped.iter().filter(|&&r| data.branch[r] == b).take(share));
+            }
+        }
         val_rows.sort_unstable();
     }
     let normalizer = Normalizer::fit(&data.x, d, &train_rows);
@@ -624,6 +704,125 @@ mod tests {
         };
         assert!(fit(&ds, &other, Some(&dir), true).is_err());
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// `groups` groups per branch of 5 samples each.
+    fn grouped(groups: &[usize]) -> Dataset {
+        let mut ds = Dataset {
+            inputs: 2,
+            outputs: 1,
+            ..Default::default()
+        };
+        let mut id = 0u64;
+        for (b, &n) in groups.iter().enumerate() {
+            for _ in 0..n {
+                for k in 0..5 {
+                    ds.x.extend_from_slice(&[k as f32 / 5.0, b as f32]);
+                    ds.y.push(if b == 0 { 0.5 } else { -0.5 });
+                    ds.branch.push(b as u8);
+                    ds.group.push(id);
+                }
+                id += 1;
+            }
+        }
+        ds
+    }
+
+    /// Every branch with enough groups gets training and validation samples, whatever the
+    /// seed; the hash alone left some branch of 10–30 groups without validation for many seeds.
+    #[test]
+    fn every_branch_is_split_into_training_and_validation() {
+        let mut hash_alone_failed = 0;
+        for seed in 0..200 {
+            for n in [10, 11, 20, 25, 30] {
+                let ds = grouped(&[n, n]);
+                let c = TrainConfig { seed, ..config() };
+                let s = split(&ds, 2, &c).unwrap();
+                for b in 0..2u8 {
+                    assert!(s.train.iter().any(|&r| ds.branch[r] == b), "seed {seed}");
+                    assert!(
+                        s.validation.iter().any(|&r| ds.branch[r] == b),
+                        "seed {seed}"
+                    );
+                }
+                // Whole groups on one side.
+                for &r in &s.validation {
+                    assert!(!s.train.iter().any(|&t| ds.group[t] == ds.group[r]));
+                }
+                assert_eq!(s.train.len() + s.validation.len(), ds.len());
+                hash_alone_failed += (0..2u8)
+                    .filter(|&b| {
+                        !(0..ds.len())
+                            .any(|r| ds.branch[r] == b && split_key(ds.group[r], seed) < 0.1)
+                    })
+                    .count();
+            }
+        }
+        assert!(
+            hash_alone_failed > 100,
+            "the case this guards against occurs"
+        );
+        // With many groups the hash split is kept as it was.
+        let ds = grouped(&[400, 400]);
+        let s = split(&ds, 2, &config()).unwrap();
+        assert!(s
+            .validation
+            .iter()
+            .all(|&r| split_key(ds.group[r], 0) < 0.1));
+    }
+
+    #[test]
+    fn a_branch_without_enough_groups_is_refused_before_training() {
+        assert_eq!(groups_needed(0.1), 10);
+        assert_eq!(groups_needed(0.5), 2);
+        assert_eq!(groups_needed(0.9), 2);
+        for (groups, bad) in [(vec![20, 0], 1), (vec![3, 20], 0), (vec![20, 9], 1)] {
+            let ds = grouped(&groups);
+            match split(&ds, 2, &config()) {
+                Err(LearnError::TooFewGroups {
+                    branch,
+                    groups: g,
+                    needed: 10,
+                }) => {
+                    assert_eq!((branch, g), (bad, groups[bad]));
+                }
+                other => panic!("{groups:?}: {other:?}"),
+            }
+            assert!(matches!(
+                fit(&ds, &config(), None, false),
+                Err(LearnError::TooFewGroups { .. })
+            ));
+        }
+        assert!(split(&grouped(&[10, 10]), 2, &config()).is_ok());
+        for f in [0.0, 1.0, f64::NAN, -0.5] {
+            let c = TrainConfig {
+                validation_fraction: f,
+                ..config()
+            };
+            assert!(split(&grouped(&[20, 20]), 2, &c).is_err(), "{f}");
+        }
+    }
+
+    /// Few groups per branch still give a finite validation L1 for every branch, every epoch.
+    #[test]
+    fn few_groups_give_every_branch_a_validation_l1() {
+        let c = TrainConfig {
+            max_epochs: 2,
+            samples_per_epoch: 200,
+            ..config()
+        };
+        for seed in 0..4 {
+            let t = fit(
+                &grouped(&[12, 20]),
+                &TrainConfig { seed, ..c.clone() },
+                None,
+                false,
+            )
+            .unwrap();
+            for e in &t.log {
+                assert!(e.validation_l1.iter().all(|v| v.is_finite()), "{e:?}");
+            }
+        }
     }
 
     #[test]

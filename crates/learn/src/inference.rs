@@ -441,6 +441,167 @@ impl InferenceMlp {
     }
 }
 
+/// Rebuilds the inference network from a shape and safetensors bytes (as saved by training).
+///
+/// The shape comes from a file a user can edit, so it is checked against the weights before
+/// anything is allocated ([`check_weights_header`]: a card claiming `trunk_hidden = 10¹²` must
+/// not allocate terabytes), and the loaded weights must be finite.
+pub fn load_inference(
+    shape: &NetworkShape,
+    weights: &[u8],
+) -> Result<InferenceMlp, crate::LearnError> {
+    check_weights_header(shape, weights)?;
+    let net = crate::checkpoint::weights_into(
+        BranchedMlp::new(shape, 0, &crate::default_device()),
+        weights,
+    )?;
+    let mlp = InferenceMlp::from_network(&net, shape);
+    let layers = std::iter::once(("trunk".to_string(), &mlp.trunk)).chain(
+        mlp.branches.iter().enumerate().flat_map(|(i, (h, o))| {
+            [
+                (format!("branches.{i}.hidden"), h),
+                (format!("branches.{i}.output"), o),
+            ]
+        }),
+    );
+    for (name, layer) in layers {
+        if let Some(v) = layer
+            .weight
+            .iter()
+            .chain(&layer.bias)
+            .find(|v| !v.is_finite())
+        {
+            return Err(weights_error(format!(
+                "layer {name} holds a non-finite value ({v}); the weights are corrupt"
+            )));
+        }
+    }
+    Ok(mlp)
+}
+
+fn weights_error(message: String) -> crate::LearnError {
+    crate::LearnError::Mismatch {
+        path: "weights".into(),
+        message,
+    }
+}
+
+/// The parameters a network of `shape` has: (name, dimensions), in burn's naming.
+fn expected_tensors(shape: &NetworkShape) -> Vec<(String, Vec<usize>)> {
+    let (t, h, a) = (shape.trunk_hidden, shape.branch_hidden, shape.outputs());
+    let mut v = vec![
+        ("trunk.weight".to_string(), vec![shape.inputs, t]),
+        ("trunk.bias".to_string(), vec![t]),
+    ];
+    for i in 0..shape.branches.min(1 << 16) {
+        v.push((format!("branches.{i}.hidden.weight"), vec![t, h]));
+        v.push((format!("branches.{i}.hidden.bias"), vec![h]));
+        v.push((format!("branches.{i}.output.weight"), vec![h, a]));
+        v.push((format!("branches.{i}.output.bias"), vec![a]));
+    }
+    v
+}
+
+/// Checks, from the safetensors header alone, that `weights` holds every parameter of a
+/// network of `shape` as f32 with exactly that shape, inside the file. Nothing the size of the
+/// network is allocated, so an absurd shape is refused cheaply.
+pub fn check_weights_header(shape: &NetworkShape, weights: &[u8]) -> Result<(), crate::LearnError> {
+    // The parameter count in checked arithmetic first: it must fit in the file at 4 bytes each.
+    let (t, h, a) = (shape.trunk_hidden, shape.branch_hidden, shape.outputs());
+    let per_branch = t
+        .checked_mul(h)
+        .and_then(|x| x.checked_add(h))
+        .and_then(|x| h.checked_mul(a).and_then(|y| x.checked_add(y)))
+        .and_then(|x| x.checked_add(a));
+    let params = shape
+        .inputs
+        .checked_mul(t)
+        .and_then(|x| x.checked_add(t))
+        .and_then(|x| per_branch?.checked_mul(shape.branches)?.checked_add(x))
+        .and_then(|x| x.checked_mul(4));
+    let describe = || {
+        format!(
+            "inputs {}, trunk_hidden {t}, branch_hidden {h}, branches {}, outputs {a}",
+            shape.inputs, shape.branches
+        )
+    };
+    match params {
+        Some(bytes) if bytes <= weights.len() => {}
+        _ => {
+            return Err(weights_error(format!(
+                "the card's network shape ({}) needs more weights than the {}-byte weights file \
+                 holds; the card and the weights do not belong together",
+                describe(),
+                weights.len()
+            )))
+        }
+    }
+    if shape.branches == 0 || shape.inputs == 0 || t == 0 || h == 0 || a == 0 {
+        return Err(weights_error(format!(
+            "the card's network shape ({}) has an empty layer",
+            describe()
+        )));
+    }
+    let header_len = weights
+        .get(..8)
+        .map(|b| u64::from_le_bytes(b.try_into().expect("8 bytes")))
+        .ok_or_else(|| weights_error("not a safetensors file (shorter than 8 bytes)".into()))?;
+    let data_start = usize::try_from(header_len)
+        .ok()
+        .and_then(|n| n.checked_add(8))
+        .filter(|&end| end <= weights.len())
+        .ok_or_else(|| {
+            weights_error(format!(
+                "not a safetensors file (its header claims {header_len} bytes, the file has {})",
+                weights.len()
+            ))
+        })?;
+    let header: serde_json::Map<String, serde_json::Value> =
+        serde_json::from_slice(&weights[8..data_start])
+            .map_err(|e| weights_error(format!("not a safetensors file (header: {e})")))?;
+    let data_len = weights.len() - data_start;
+    for (name, dims) in expected_tensors(shape) {
+        let entry = header.get(&name).ok_or_else(|| {
+            weights_error(format!(
+                "no tensor {name} in the weights, which a network of this shape ({}) has",
+                describe()
+            ))
+        })?;
+        let dtype = entry.get("dtype").and_then(|v| v.as_str());
+        let got: Option<Vec<usize>> = entry.get("shape").and_then(|v| {
+            v.as_array()?
+                .iter()
+                .map(|d| d.as_u64().and_then(|d| usize::try_from(d).ok()))
+                .collect()
+        });
+        let offsets: Option<Vec<usize>> = entry.get("data_offsets").and_then(|v| {
+            v.as_array()?
+                .iter()
+                .map(|d| d.as_u64().and_then(|d| usize::try_from(d).ok()))
+                .collect()
+        });
+        if dtype != Some("F32") || got.as_deref() != Some(dims.as_slice()) {
+            return Err(weights_error(format!(
+                "tensor {name} is {} {:?}; the card's shape ({}) needs F32 {dims:?}",
+                dtype.unwrap_or("?"),
+                got.unwrap_or_default(),
+                describe()
+            )));
+        }
+        let n: usize = dims.iter().product();
+        match offsets.as_deref() {
+            Some(&[lo, hi]) if lo <= hi && hi <= data_len && hi - lo == 4 * n => {}
+            _ => {
+                return Err(weights_error(format!(
+                    "tensor {name}: its data offsets {offsets:?} do not hold {n} f32 values \
+                     inside the file's {data_len} data bytes"
+                )))
+            }
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -25,16 +25,10 @@ pub use error::LearnError;
 pub use imitation::{
     train, Checkpointing, Dataset, EpochLog, Heads, Normalizer, Progress, TrainConfig, Trained,
 };
-pub use inference::{BatchScratch, InferenceMlp};
+pub use inference::{load_inference, BatchScratch, InferenceMlp};
 pub use network::{BranchedMlp, NetworkShape};
 
 /// The device training uses by default: burn's Flex CPU backend.
 pub fn default_device() -> burn::prelude::Device {
     burn::prelude::Device::flex()
-}
-
-/// Rebuilds the inference network from a shape and safetensors bytes (as saved by training).
-pub fn load_inference(shape: &NetworkShape, weights: &[u8]) -> Result<InferenceMlp, LearnError> {
-    let net = checkpoint::weights_into(BranchedMlp::new(shape, 0, &default_device()), weights)?;
-    Ok(InferenceMlp::from_network(&net, shape))
 }

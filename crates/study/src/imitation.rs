@@ -43,6 +43,31 @@ fn check_demos(demos: &Demos, path: &Path, scenario: &Scenario) -> Result<usize,
             ),
         ));
     }
+    // The reader checked the actions against the sidecar's bounds; those must be this
+    // scenario's (a file collected from an edited copy with wider bounds is not).
+    let b = scenario.spec.action;
+    let bounds = [
+        b.steering.lo,
+        b.acceleration.lo,
+        b.steering.hi,
+        b.acceleration.hi,
+    ];
+    let recorded: Vec<f64> = sc
+        .action
+        .low
+        .iter()
+        .chain(&sc.action.high)
+        .copied()
+        .collect();
+    if recorded != bounds {
+        return Err(mismatch(
+            &p,
+            format!(
+                "collected with action bounds {:?}..{:?}, the scenario's are [{}, {}]..[{}, {}]",
+                sc.action.low, sc.action.high, bounds[0], bounds[1], bounds[2], bounds[3]
+            ),
+        ));
+    }
     scenario.spec.mode_index(&sc.mode).ok_or_else(|| {
         mismatch(
             &p,

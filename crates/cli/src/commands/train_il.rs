@@ -3,8 +3,9 @@
 use crate::commands::run::load_scenario;
 use crate::user_bail;
 use anyhow::Result;
+use nearmiss_hreil::low_level::ModelError;
 use nearmiss_learn::{Progress, TrainConfig};
-use nearmiss_study::imitation::train_low_level;
+use nearmiss_study::imitation::{train_low_level, ImitationError};
 use std::path::PathBuf;
 
 /// Flags of `nearmiss train-il`.
@@ -129,7 +130,11 @@ pub fn run(args: Args) -> Result<()> {
         },
     );
     bar.finish_and_clear();
-    let s = result.map_err(|e| anyhow::Error::new(crate::error::UserError(e.to_string())))?;
+    let s = result.map_err(|e| match e {
+        // Our bug, not the user's: exit 1.
+        ImitationError::Model(ModelError::Unloadable(_)) => anyhow::Error::new(e),
+        e => anyhow::Error::new(crate::error::UserError(e.to_string())),
+    })?;
     let secs = start.elapsed().as_secs_f64();
     let c = &s.card;
     println!(
