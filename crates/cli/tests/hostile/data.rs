@@ -191,10 +191,13 @@ fn craft(path: &Path, edit: impl Fn(&str, usize, &mut f32)) {
     let mut v: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&side).unwrap()).unwrap();
     use sha2::Digest;
-    v["data"] = serde_json::json!({
-        "bytes": bytes.len(),
-        "sha256": nearmiss_demos::sha256_hex(&sha2::Sha256::digest(&bytes)),
-    });
+    // (Older sidecars have no checksum: then the crafted file is simply accepted by them.)
+    if v.get("data").is_some() {
+        v["data"] = serde_json::json!({
+            "bytes": bytes.len(),
+            "sha256": nearmiss_demos::sha256_hex(&sha2::Sha256::digest(&bytes)),
+        });
+    }
     std::fs::write(&side, v.to_string()).unwrap();
 }
 
