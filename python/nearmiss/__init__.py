@@ -28,7 +28,7 @@ from typing import Any
 import gymnasium
 
 from . import _nearmiss
-from ._common import load_scenario
+from ._common import ConcurrentUseError, load_scenario
 from ._nearmiss import InternalError, ResetNeeded, Scenario
 from .env import HighLevelEnv, LowLevelEnv
 from .vector import HighLevelVectorEnv, LowLevelVectorEnv
@@ -49,6 +49,7 @@ __all__ = [
     "Scenario",
     "ResetNeeded",
     "InternalError",
+    "ConcurrentUseError",
     "SCENARIOS",
     "INFO_KEYS",
     "env_id",

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import threading
 from typing import Any, Union
 
 import numpy as np
@@ -17,6 +18,116 @@ SETTINGS = ("mixed", "difficult", "easy")
 
 #: Default rendering scale, pixels per metre (a 120 m world is 480 px wide).
 DEFAULT_RENDER_PPM = 4.0
+
+#: Upper bounds of the numeric arguments (checked before anything is allocated: a frame at
+#: 10⁶ px/m, or 10⁹ environment copies, would not fit in memory).
+MAX_RENDER_PPM = 64.0
+MAX_NUM_ENVS = 65_536
+MAX_NUM_THREADS = 1024
+MAX_DECISION_STEPS = 1_000_000
+
+
+def check_int(name: str, value: Any, low: int, high: int) -> int:
+    """An integer argument in ``[low, high]``, else a ValueError naming it and its range."""
+    if (
+        isinstance(value, (bool, np.bool_))
+        or not isinstance(value, (int, np.integer))
+        or not low <= value <= high
+    ):
+        raise ValueError(f"{name} must be an integer in [{low}, {high}], got {value!r}")
+    return int(value)
+
+
+def check_num_threads(num_threads: Any) -> int | None:
+    """``None`` (one thread per core) or an integer in [1, MAX_NUM_THREADS]."""
+    if num_threads is None:
+        return None
+    return check_int("num_threads", num_threads, 1, MAX_NUM_THREADS)
+
+
+class ConcurrentUseError(RuntimeError):
+    """An environment was used from two threads at once. Environments are not thread-safe:
+    make one per thread (a vector environment already steps its copies on several threads)."""
+
+
+class Exclusive:
+    """Stands in for a native core object and refuses a second thread while one is inside it.
+
+    The native cores are not thread-safe (a step releases the GIL while it runs, so another
+    Python thread could enter the same object); instead of PyO3's bare "Already borrowed",
+    the second caller gets a :class:`ConcurrentUseError` saying what to do.
+    """
+
+    __slots__ = ("_target", "_lock", "_owner", "_methods")
+
+    def __init__(self, target: Any, owner: str) -> None:
+        self._target = target
+        self._lock = threading.Lock()
+        self._owner = owner
+        self._methods: dict[str, Any] = {}
+
+    def _busy(self) -> ConcurrentUseError:
+        return ConcurrentUseError(
+            f"this {self._owner} is being used by another thread; environments are not "
+            f"thread-safe: make one per thread (or step a vector environment, which steps its "
+            f"copies on several threads itself)"
+        )
+
+    def __getattr__(self, name: str) -> Any:
+        method = self._methods.get(name)
+        if method is not None:
+            return method
+        if not self._lock.acquire(blocking=False):
+            raise self._busy()
+        try:
+            attr = getattr(self._target, name)
+        finally:
+            self._lock.release()
+        if not callable(attr):
+            return attr
+        lock, busy = self._lock, self._busy
+
+        def exclusive(*args: Any, **kwargs: Any) -> Any:
+            if not lock.acquire(blocking=False):
+                raise busy()
+            try:
+                return attr(*args, **kwargs)
+            finally:
+                lock.release()
+
+        self._methods[name] = exclusive
+        return exclusive
+
+
+class NotCopyable:
+    """Refuses pickling and copying with a message that says why and what to do instead.
+
+    An environment's state (world, episode streams, learned networks) lives in Rust; a
+    shallow copy would share it with the original and a pickle could not restore it.
+    """
+
+    def _not_copyable(self, what: str) -> TypeError:
+        name = type(self).__name__
+        return TypeError(
+            f"nearmiss.{name} cannot be {what}: its state lives in native (Rust) memory. "
+            f"Make a new {name} with the same arguments instead, and replay an episode with "
+            f"reset(seed=..., options={{'episode': k}}) where the class supports it; for "
+            f"subprocess vector environments pass a factory (e.g. "
+            f"gymnasium.vector.AsyncVectorEnv([lambda: gymnasium.make(id)] * n)), which "
+            f"builds the environment in each process"
+        )
+
+    def __reduce_ex__(self, protocol: Any) -> Any:
+        raise self._not_copyable("pickled")
+
+    def __reduce__(self) -> Any:
+        raise self._not_copyable("pickled")
+
+    def __copy__(self) -> Any:
+        raise self._not_copyable("copied (copy.copy would share its state)")
+
+    def __deepcopy__(self, memo: Any) -> Any:
+        raise self._not_copyable("deep-copied")
 
 
 def load_scenario(scenario: ScenarioLike) -> _nearmiss.Scenario:
@@ -51,8 +162,15 @@ def check_render_mode(render_mode: str | None, ppm: float) -> None:
             f"render_mode must be None or 'rgb_array' (nearmiss draws frames as arrays; save "
             f"them or show them with any image library), got {render_mode!r}"
         )
-    if not (isinstance(ppm, (int, float)) and np.isfinite(ppm) and ppm > 0):
-        raise ValueError(f"render_ppm must be a positive number, got {ppm!r}")
+    if (
+        isinstance(ppm, (bool, np.bool_))
+        or not isinstance(ppm, (int, float, np.integer, np.floating))
+        or not 0 < ppm <= MAX_RENDER_PPM
+    ):
+        raise ValueError(
+            f"render_ppm must be a number in (0, {MAX_RENDER_PPM}] (pixels per metre), "
+            f"got {ppm!r}"
+        )
 
 
 def check_seed(seed: Any) -> int:
@@ -74,9 +192,7 @@ def check_decision_steps(decision_steps: Any, scenario: _nearmiss.Scenario) -> i
         decision_steps, (int, np.integer)
     ):
         raise TypeError(f"decision_steps must be an integer, got {decision_steps!r}")
-    if decision_steps < 1:
-        raise ValueError(f"decision_steps must be at least 1, got {decision_steps}")
-    return int(decision_steps)
+    return check_int("decision_steps", decision_steps, 1, MAX_DECISION_STEPS)
 
 
 def action_space(scenario: _nearmiss.Scenario, normalized: bool = False) -> spaces.Box:

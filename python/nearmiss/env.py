@@ -39,7 +39,7 @@ from . import _common, _nearmiss
 from ._common import ScenarioLike
 
 
-class _NearMissEnv(gymnasium.Env):
+class _NearMissEnv(_common.NotCopyable, gymnasium.Env):
     """Shared reset/seeding/rendering logic."""
 
     metadata: dict[str, Any] = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -169,7 +169,10 @@ class LowLevelEnv(_NearMissEnv):
     ) -> None:
         self._init_common(scenario, setting, render_mode, render_ppm)
         self.normalize_actions = bool(normalize_actions)
-        self._core = _nearmiss.LowLevelCore(self.scenario, self.setting, self.normalize_actions)
+        self._core = _common.Exclusive(
+            _nearmiss.LowLevelCore(self.scenario, self.setting, self.normalize_actions),
+            "environment",
+        )
         self.action_space = _common.action_space(self.scenario, self.normalize_actions)
         self.metadata = _common.metadata(self.scenario)
 
@@ -216,11 +219,14 @@ class HighLevelEnv(_NearMissEnv):
     ) -> None:
         self._init_common(scenario, setting, render_mode, render_ppm)
         ts = _common.check_decision_steps(decision_steps, self.scenario)
-        self._core = _nearmiss.HighLevelCore(
-            self.scenario,
-            self.setting,
-            None if low_level is None else os.fspath(low_level),
-            ts,
+        self._core = _common.Exclusive(
+            _nearmiss.HighLevelCore(
+                self.scenario,
+                self.setting,
+                None if low_level is None else os.fspath(low_level),
+                ts,
+            ),
+            "environment",
         )
         self.low_level = None if low_level is None else os.fspath(low_level)
         #: Mode names, in action order.

@@ -36,7 +36,7 @@ from typing import Iterator, Union
 
 import numpy as np
 
-from . import _nearmiss
+from . import _common, _nearmiss
 
 __all__ = [
     "World",
@@ -522,7 +522,7 @@ class Painting(Entity):
         self._build("painting", center, heading, *_point(size, "size"), color=color)
 
 
-class World:
+class World(_common.NotCopyable):
     """A world of ``width`` × ``height`` metres (origin at the lower-left corner, y north)
     stepping ``dt`` seconds per :meth:`tick` (CARLO's ``world.World``).
 
@@ -534,11 +534,29 @@ class World:
 
     def __init__(self, dt: float, width: float, height: float, ppm: float = 8) -> None:
         self._core = _nearmiss.SimWorld(float(dt), float(width), float(height))
-        self.ppm = float(ppm)
+        self.ppm = self._check_ppm(ppm)
         #: Movable entities, in the order they were added.
         self.dynamic_agents: list[Entity] = []
         #: Static entities, in the order they were added.
         self.static_agents: list[Entity] = []
+
+    #: Largest frame drawn, pixels (8000 × 8000).
+    MAX_FRAME_PIXELS = 64_000_000
+
+    def _check_ppm(self, ppm: object) -> float:
+        """A rendering scale that gives a frame of at most :attr:`MAX_FRAME_PIXELS`."""
+        if isinstance(ppm, bool) or not isinstance(ppm, (int, float, np.integer, np.floating)):
+            raise ValueError(f"ppm must be a number in (0, {_common.MAX_RENDER_PPM}], got {ppm!r}")
+        ppm = float(ppm)
+        if not 0 < ppm <= _common.MAX_RENDER_PPM:
+            raise ValueError(f"ppm must be a number in (0, {_common.MAX_RENDER_PPM}], got {ppm!r}")
+        pixels = self._core.width * ppm * self._core.height * ppm
+        if pixels > self.MAX_FRAME_PIXELS:
+            raise ValueError(
+                f"ppm {ppm} draws this {self._core.width:g} × {self._core.height:g} m world as "
+                f"{pixels:.3g} pixels, more than {self.MAX_FRAME_PIXELS}; use a smaller ppm"
+            )
+        return ppm
 
     @property
     def dt(self) -> float:
@@ -630,7 +648,7 @@ class World:
         """The world drawn top-down (CARLO's colours and drawing order) as an
         ``(height, width, 3)`` uint8 array; with ``path`` (``.png`` or ``.svg``) also saved.
         No window is opened."""
-        ppm = self.ppm if ppm is None else float(ppm)
+        ppm = self.ppm if ppm is None else self._check_ppm(ppm)
         if path is not None:
             p = os.fspath(path)
             ext = os.path.splitext(p)[1].lower()
@@ -647,7 +665,7 @@ class World:
 
     def record_frame(self, *, ppm: float | None = None, fps: float | None = None) -> None:
         """Adds the current picture to an animation (save it with :meth:`save_gif`)."""
-        ppm = self.ppm if ppm is None else float(ppm)
+        ppm = self.ppm if ppm is None else self._check_ppm(ppm)
         fps = 1.0 / self.dt if fps is None else float(fps)
         self._core._gif_push(ppm, max(1, min(65535, round(100.0 / fps))))
 

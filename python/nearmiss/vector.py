@@ -48,7 +48,7 @@ def _check_autoreset(mode: Any) -> AutoresetMode:
     return mode
 
 
-class _NearMissVectorEnv(VectorEnv):
+class _NearMissVectorEnv(_common.NotCopyable, VectorEnv):
     """Shared logic of the native vector environments."""
 
     _core: Any
@@ -63,13 +63,7 @@ class _NearMissVectorEnv(VectorEnv):
         autoreset_mode: Any,
         decision_steps: int = 1,
     ) -> None:
-        if (
-            isinstance(num_envs, bool)
-            or not isinstance(num_envs, (int, np.integer))
-            or num_envs < 1
-        ):
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        self.num_envs = int(num_envs)
+        self.num_envs = _common.check_int("num_envs", num_envs, 1, _common.MAX_NUM_ENVS)
         self.scenario: _nearmiss.Scenario = _common.load_scenario(scenario)
         self.setting = _common.check_setting(setting)
         _common.check_render_mode(render_mode, render_ppm)
@@ -167,8 +161,15 @@ class LowLevelVectorEnv(_NearMissVectorEnv):
     ) -> None:
         self._init_common(num_envs, scenario, setting, render_mode, render_ppm, autoreset_mode)
         self.normalize_actions = bool(normalize_actions)
-        self._core = _nearmiss.VecCore(
-            self.scenario, self.setting, self.num_envs, num_threads, self.normalize_actions
+        self._core = _common.Exclusive(
+            _nearmiss.VecCore(
+                self.scenario,
+                self.setting,
+                self.num_envs,
+                _common.check_num_threads(num_threads),
+                self.normalize_actions,
+            ),
+            "vector environment",
         )
         self.single_action_space = _common.action_space(self.scenario, self.normalize_actions)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -220,13 +221,16 @@ class HighLevelVectorEnv(_NearMissVectorEnv):
         scenario = _common.load_scenario(scenario)
         ts = _common.check_decision_steps(decision_steps, scenario)
         self._init_common(num_envs, scenario, setting, render_mode, render_ppm, autoreset_mode, ts)
-        self._core = _nearmiss.HighLevelVecCore(
-            self.scenario,
-            self.setting,
-            self.num_envs,
-            None if low_level is None else os.fspath(low_level),
-            ts,
-            num_threads,
+        self._core = _common.Exclusive(
+            _nearmiss.HighLevelVecCore(
+                self.scenario,
+                self.setting,
+                self.num_envs,
+                None if low_level is None else os.fspath(low_level),
+                ts,
+                _common.check_num_threads(num_threads),
+            ),
+            "vector environment",
         )
         self.low_level = None if low_level is None else os.fspath(low_level)
         self.decision_steps = ts

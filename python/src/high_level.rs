@@ -12,7 +12,7 @@ use crate::{guard, InternalError};
 use nearmiss_hreil::high_level::{
     driving_env, DrivingHighLevelEnv, HighLevelError, HighLevelStep, ModeSet,
 };
-use nearmiss_scenarios::{Scenario, SettingChoice, StepInfo};
+use nearmiss_scenarios::{EnvError, Scenario, SettingChoice, StepInfo};
 use numpy::{PyArray1, PyArray2, PyArray3};
 use pyo3::exceptions::PyValueError;
 
@@ -24,6 +24,13 @@ use std::sync::{Arc, Mutex, MutexGuard};
 
 fn hl_error(e: HighLevelError) -> PyErr {
     match e {
+        // The low-level action came from the mode's own policy (an expert or a learned
+        // branch), not from the caller, whose action is a mode index: not a ValueError.
+        HighLevelError::Env(e @ EnvError::NanAction { .. }) => InternalError::new_err(format!(
+            "the chosen mode's policy produced an invalid low-level action ({e}); this is a \
+             failure of the mode (an expert or a learned model), not of your action. The \
+             environment needs a reset; please report this with the scenario and the seed"
+        )),
         HighLevelError::Env(e) => convert::env_error(e),
         other => PyValueError::new_err(other.to_string()),
     }

@@ -268,9 +268,11 @@ impl SimEntity {
 
     /// CARLO's `set_control(steering, acceleration)`: held until changed.
     fn set_control(&mut self, py: Python<'_>, steering: f64, acceleration: f64) -> PyResult<()> {
-        if steering.is_nan() || acceleration.is_nan() {
+        // ±inf is refused too: one step under it turns the state into NaN.
+        if !(steering.is_finite() && acceleration.is_finite()) {
             return Err(PyValueError::new_err(format!(
-                "set_control({steering}, {acceleration}): controls must be numbers, got NaN"
+                "set_control({steering}, {acceleration}): steering and acceleration must be \
+                 finite numbers"
             )));
         }
         self.movable_mut(py, "set_control", |m, _| {
