@@ -121,7 +121,7 @@ class _NearMissVectorEnv(_common.NotCopyable, VectorEnv):
 
     def episode(self, i: int) -> int:
         """The episode index (of :attr:`master_seed`) that copy ``i`` is playing."""
-        return self._core.episode(i)
+        return self._core.episode(_common.check_int("i", i, 0, self.num_envs - 1))
 
     @property
     def master_seed(self) -> int | None:

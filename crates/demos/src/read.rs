@@ -88,7 +88,9 @@ pub fn read_sidecar(data: &Path) -> Result<Sidecar, DemosError> {
             version,
         });
     }
-    serde_json::from_value(value).map_err(|source| DemosError::BadSidecar { path, source })
+    // From the text, not from `value`: a `Value` keeps only the last of duplicated keys, and
+    // a sidecar that says two things (`"action": 7, "action": {…}`) must be refused.
+    serde_json::from_str(&text).map_err(|source| DemosError::BadSidecar { path, source })
 }
 
 /// Reads the demonstrations file `path` and its sidecar, refusing a file that is truncated or
