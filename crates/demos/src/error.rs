@@ -45,6 +45,14 @@ pub enum DemosError {
         #[source]
         source: parquet::errors::ParquetError,
     },
+    /// The Parquet decoder failed outright (it panicked) on a corrupt file.
+    #[error("{}: not a readable demonstrations Parquet file (the Parquet decoder failed: {message}); the file is corrupt: re-collect it", path.display())]
+    Undecodable {
+        /// The file.
+        path: PathBuf,
+        /// What the decoder said.
+        message: String,
+    },
     /// Building or decoding Arrow data failed.
     #[error("{}: {source}", path.display())]
     Arrow {

@@ -127,6 +127,30 @@ pub fn read_demos(path: &Path) -> Result<Demos, DemosError> {
             actual.sha256, recorded.sha256
         )));
     }
+    // The Parquet crate panics on some corrupt inputs (found by tests/mutations.rs: a flipped
+    // byte in a page header, behind a forged checksum, overflows a varint decoder); a panic
+    // while decoding is a corrupt file, not a crash.
+    let decoded = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| decode(path, sidecar)));
+    decoded.unwrap_or_else(|payload| {
+        let message = payload
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| payload.downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "unknown failure".into());
+        Err(DemosError::Undecodable {
+            path: path.to_path_buf(),
+            message,
+        })
+    })
+}
+
+/// The part of [`read_demos`] after the checksum: the Parquet footer and columns, checked
+/// against the sidecar.
+fn decode(path: &Path, sidecar: Sidecar) -> Result<Demos, DemosError> {
+    let mismatch = |what: String| DemosError::Mismatch {
+        path: path.to_path_buf(),
+        what,
+    };
     let file = std::fs::File::open(path).map_err(|source| DemosError::Io {
         path: path.to_path_buf(),
         source,

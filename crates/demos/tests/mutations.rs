@@ -235,8 +235,17 @@ fn same_sidecar(text: &str) -> bool {
     serde_json::from_str::<Sidecar>(text).is_ok_and(|s| s == orig)
 }
 
+/// Cases per property: 256 (well under a second each); `NEARMISS_MUTATION_CASES` runs more, for
+/// a longer hunt.
+fn cases() -> u32 {
+    std::env::var("NEARMISS_MUTATION_CASES")
+        .ok()
+        .and_then(|v| v.parse().ok())
+        .unwrap_or(256)
+}
+
 proptest! {
-    #![proptest_config(ProptestConfig { cases: 96, failure_persistence: None, ..ProptestConfig::default() })]
+    #![proptest_config(ProptestConfig { cases: cases(), failure_persistence: None, ..ProptestConfig::default() })]
 
     /// Damaged data files are refused, unless the edit changed nothing.
     #[test]
@@ -310,9 +319,52 @@ fn the_original_pair_reads() {
 #[test]
 fn a_sidecar_with_a_duplicated_key_is_refused() {
     let (data, side, _) = original();
-    for key in ["action", "seed", "data", "rows"] {
+    // (7 is of the right type for each, so only the duplication is wrong.)
+    for key in ["seed", "rows", "episodes", "mode_index"] {
         let text = format!("{{\"{key}\":7,{}", &side.trim_start()[1..]);
         let e = read_pair(&case_dir("duplicate"), data, text.as_bytes()).unwrap_err();
         assert!(e.contains(&format!("duplicate field `{key}`")), "{e}");
     }
+}
+
+/// Found by `forged_checksums_do_not_crash_the_decoder`: flipping a byte of a page header
+/// (here: every byte of the last 6 kB, the last pages and the footer, as whole-byte and top-bit
+/// flips) behind a forged checksum made the Parquet crate panic ("Num of bytes exceed
+/// MAX_VLQ_BYTE_LEN"); the reader now reports the file as corrupt.
+#[test]
+fn page_header_flips_behind_a_forged_checksum_do_not_panic() {
+    use sha2::Digest;
+    let (data, side, _) = original();
+    let dir = case_dir("headers");
+    let mut undecodable = 0;
+    // The panic is caught, but the hook would print hundreds of messages: silence it here.
+    let hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(|_| {}));
+    for at in data.len().saturating_sub(6000)..data.len() {
+        for mask in [0xFFu8, 0x80] {
+            let mut m = data.clone();
+            m[at] ^= mask;
+            let mut v: Value = serde_json::from_str(side).unwrap();
+            v["data"] = serde_json::json!({
+                "bytes": m.len(),
+                "sha256": nearmiss_demos::sha256_hex(&sha2::Sha256::digest(&m)),
+            });
+            let path = dir.join("demos.parquet");
+            std::fs::write(&path, &m).unwrap();
+            std::fs::write(sidecar_path(&path), v.to_string()).unwrap();
+            match catch_unwind(AssertUnwindSafe(|| read_demos(&path))) {
+                Err(_) => {
+                    std::panic::set_hook(hook);
+                    panic!("the reader panicked on byte {at} ^ {mask:#x}");
+                }
+                Ok(Err(nearmiss_demos::DemosError::Undecodable { .. })) => undecodable += 1,
+                Ok(_) => {}
+            }
+        }
+    }
+    std::panic::set_hook(hook);
+    assert!(
+        undecodable > 0,
+        "no flip reached the decoder's panic; move the window"
+    );
 }

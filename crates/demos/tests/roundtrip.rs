@@ -295,11 +295,22 @@ fn reader_refuses_another_files_sidecar() {
         &other,
     );
     let original = std::fs::read(sidecar_path(&out)).unwrap();
+    let original_data = std::fs::read(&out).unwrap();
     std::fs::copy(sidecar_path(&other), sidecar_path(&out)).unwrap();
-    assert!(matches!(
-        read_demos(&out).unwrap_err(),
-        DemosError::Mismatch { .. }
-    ));
+    let e = read_demos(&out).unwrap_err();
+    assert!(matches!(e, DemosError::Mismatch { .. }), "{e}");
+    // (Same size, other bytes: the SHA-256 tells them apart.)
+    assert!(
+        e.to_string().contains("SHA-256") || e.to_string().contains("bytes"),
+        "{e}"
+    );
+    // A torn pair (new data beside the old sidecar, as a kill between the two renames
+    // would leave): refused the same way.
+    std::fs::write(sidecar_path(&out), &original).unwrap();
+    std::fs::copy(&other, &out).unwrap();
+    let e = read_demos(&out).unwrap_err();
+    assert!(e.to_string().contains("does not match its sidecar"), "{e}");
+    std::fs::write(&out, &original_data).unwrap();
     // Same layout and row count, another seed: caught by the copy embedded in the file.
     std::fs::write(sidecar_path(&out), &original).unwrap();
     edit_sidecar(&out, |v| v["seed"] = 10.into());
@@ -330,6 +341,22 @@ fn reader_refuses_missing_unreadable_and_future_sidecars() {
         matches!(e, DemosError::UnsupportedFormat { version: 99, .. }),
         "{e}"
     );
+    // A sidecar of format version 1 (before the checksum): refused, saying to re-collect.
+    std::fs::write(&p, &original).unwrap();
+    edit_sidecar(&out, |v| {
+        v["format_version"] = 1.into();
+        v.as_object_mut().unwrap().remove("data");
+    });
+    let e = read_demos(&out).unwrap_err();
+    assert!(matches!(e, DemosError::Unverifiable { .. }), "{e}");
+    assert!(e.to_string().contains("re-collect"), "{e}");
+    // Version 2 without its checksum.
+    std::fs::write(&p, &original).unwrap();
+    edit_sidecar(&out, |v| {
+        v.as_object_mut().unwrap().remove("data");
+    });
+    let e = read_demos(&out).unwrap_err();
+    assert!(e.to_string().contains("records no checksum"), "{e}");
     std::fs::write(&p, &original).unwrap();
     edit_sidecar(&out, |v| v["surprise"] = 1.into());
     assert!(matches!(

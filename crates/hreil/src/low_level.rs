@@ -456,7 +456,7 @@ fn check_card(bytes: &[u8], p: &str, scenario: &Scenario) -> Result<ModelCard, M
         .enumerate()
     {
         // (Training never stores a std below 1e-6: `Normalizer::fit` uses 1 for a constant.)
-        if !m.is_finite() || !(sd.is_finite() && sd >= 1e-6) {
+        if !(m.is_finite() && sd.is_finite() && sd >= 1e-6) {
             return Err(mismatch(
                 p,
                 format!(

@@ -250,3 +250,28 @@ fn values_outside_the_scenario_are_refused_with_file_column_and_row() {
     assert_exit(&train_il(&[&agg, &tim], &out, &[]), 0);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// A sidecar of the old format (version 1, no checksum): its data cannot be verified, so it is
+/// refused with a message to re-collect. (The landed main, which wrote such sidecars, read it.)
+#[test]
+fn an_old_sidecar_without_a_checksum_is_refused_with_what_to_do() {
+    let dir = scratch("data-old-sidecar");
+    let (agg, tim) = (collect(&dir, "aggressive", 20), collect(&dir, "timid", 20));
+    let side = nearmiss_demos::sidecar_path(&tim);
+    let mut v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&side).unwrap()).unwrap();
+    v["format_version"] = 1.into();
+    v.as_object_mut().unwrap().remove("data");
+    std::fs::write(&side, v.to_string()).unwrap();
+    let out = dir.join("coil");
+    let o = train_il(&[&agg, &tim], &out, &[]);
+    assert_exit(&o, 2);
+    let e = stderr(&o);
+    assert!(
+        e.contains("timid.parquet.json")
+            && e.contains("format version 1")
+            && e.contains("re-collect"),
+        "{e}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
