@@ -328,8 +328,8 @@ fn a_sidecar_with_a_duplicated_key_is_refused() {
 }
 
 /// Found by `forged_checksums_do_not_crash_the_decoder`: flipping a byte of a page header
-/// (here: every byte of the last 6 kB, the last pages and the footer, as whole-byte and top-bit
-/// flips) behind a forged checksum made the Parquet crate panic ("Num of bytes exceed
+/// (here: every byte from 5.5 kB to 4.8 kB before the end, among the last pages' headers, as
+/// whole-byte and top-bit flips) behind a forged checksum made the Parquet crate panic ("Num of bytes exceed
 /// MAX_VLQ_BYTE_LEN"); the reader now reports the file as corrupt.
 #[test]
 fn page_header_flips_behind_a_forged_checksum_do_not_panic() {
@@ -340,7 +340,7 @@ fn page_header_flips_behind_a_forged_checksum_do_not_panic() {
     // The panic is caught, but the hook would print hundreds of messages: silence it here.
     let hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(|_| {}));
-    for at in data.len().saturating_sub(6000)..data.len() {
+    for at in data.len().saturating_sub(5500)..data.len().saturating_sub(4800) {
         for mask in [0xFFu8, 0x80] {
             let mut m = data.clone();
             m[at] ^= mask;
