@@ -16,10 +16,14 @@
 //! expert's labels, not the applied actions.
 //!
 //! The data file and its sidecar are written through [`nearmiss_output`] (temporary files
-//! renamed into place only when complete); the sidecar is committed last.
+//! renamed into place only when complete), the sidecar last: it records the data file's
+//! SHA-256 (computed while writing), so a data file is only ever accepted beside the sidecar
+//! written for it.
 
 use crate::schema::{self, SETTINGS};
-use crate::sidecar::{self, ActionInfo, ObservationInfo, ScenarioInfo, Sidecar, METADATA_KEY};
+use crate::sidecar::{
+    self, ActionInfo, HashingWriter, ObservationInfo, ScenarioInfo, Sidecar, METADATA_KEY,
+};
 use crate::{DemosError, FORMAT, FORMAT_VERSION};
 use arrow_array::types::UInt8Type;
 use arrow_array::{
@@ -159,6 +163,7 @@ fn sidecar_for(scenario: &Scenario, config: &CollectConfig) -> Sidecar {
         chunk_episodes: config.chunk_episodes,
         compression: format!("zstd({})", config.zstd_level),
         driver: None,
+        data: None,
     }
 }
 
@@ -392,8 +397,13 @@ pub fn collect(
         path: out.to_path_buf(),
         source,
     };
-    let mut writer =
-        ArrowWriter::try_new(data_file, Arc::clone(&schema), Some(props)).map_err(parquet_err)?;
+    let mut writer = ArrowWriter::try_new(
+        // Hashed as written: the sidecar records the SHA-256 (see `sidecar`).
+        HashingWriter::new(data_file),
+        Arc::clone(&schema),
+        Some(props),
+    )
+    .map_err(parquet_err)?;
 
     // A rough capacity per group from the horizon, capped: avoids most reallocations.
     let spec = &scenario.spec;
@@ -455,8 +465,10 @@ pub fn collect(
     let json = serde_json::to_string(&sidecar).expect("a sidecar serialises");
     writer.append_key_value_metadata(KeyValue::new(METADATA_KEY.to_string(), json));
     // Writes the last row group and the footer.
-    let mut data_file = writer.into_inner().map_err(parquet_err)?;
+    let (mut data_file, checksum) = writer.into_inner().map_err(parquet_err)?.finish();
     data_file.flush().map_err(io_err)?;
+    // Only in the sidecar file: the embedded copy (above) cannot hold its own file's hash.
+    sidecar.data = Some(checksum);
     let bytes = std::fs::metadata(data_file.temp_path())
         .map_err(io_err)?
         .len();

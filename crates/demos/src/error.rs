@@ -57,6 +57,14 @@ pub enum DemosError {
         #[source]
         source: parquet::errors::ParquetError,
     },
+    /// The Parquet decoder failed outright (it panicked) on a corrupt file.
+    #[error("{}: not a readable demonstrations Parquet file (the Parquet decoder failed: {message}); the file is corrupt: re-collect it", path.display())]
+    Undecodable {
+        /// The file.
+        path: PathBuf,
+        /// What the decoder said.
+        message: String,
+    },
     /// Building or decoding Arrow data failed.
     #[error("{}: {source}", path.display())]
     Arrow {
@@ -92,6 +100,31 @@ pub enum DemosError {
         format: String,
         /// Its `format_version`.
         version: u32,
+    },
+    /// The sidecar predates the data checksum (format version 1): its data cannot be verified.
+    #[error("{}: written by an older nearmiss (sidecar format version 1) without a checksum of the data, so the data cannot be verified; re-collect it with `nearmiss collect` (the same seed gives the same episodes)", path.display())]
+    Unverifiable {
+        /// The sidecar file.
+        path: PathBuf,
+    },
+    /// A value in the data is outside what the sidecar allows (an action outside the bounds, a
+    /// non-finite observation).
+    #[error("{}: column {column}, row {row} (episode {episode}, step {step}): {value:?} {expected}", path.display())]
+    BadValue {
+        /// The data file.
+        path: PathBuf,
+        /// The column.
+        column: String,
+        /// The row, from 0.
+        row: u64,
+        /// The row's episode.
+        episode: u64,
+        /// The row's step.
+        step: u32,
+        /// The value found.
+        value: f32,
+        /// What was expected instead.
+        expected: String,
     },
     /// The data file and its sidecar disagree, or the data file is inconsistent.
     #[error("{}: does not match its sidecar: {what}", path.display())]
@@ -135,7 +168,10 @@ impl DemosError {
             | DemosError::MissingSidecar { .. }
             | DemosError::BadSidecar { .. }
             | DemosError::UnsupportedFormat { .. }
-            | DemosError::Mismatch { .. } => true,
+            | DemosError::Mismatch { .. }
+            | DemosError::Undecodable { .. }
+            | DemosError::Unverifiable { .. }
+            | DemosError::BadValue { .. } => true,
             // The experts' own NaN is ours; a non-finite ado control comes from the file.
             DemosError::Env { source, .. } => matches!(source, EnvError::Sim(_)),
             DemosError::Io { source, .. } => nearmiss_output::io_is_user_error(source),
