@@ -4,6 +4,7 @@ pickled, numeric arguments out of range, non-finite controls, and whose fault a 
 from __future__ import annotations
 
 import copy
+import hashlib
 import json
 import pathlib
 import pickle
@@ -174,6 +175,11 @@ def _poison_weights(model: pathlib.Path) -> None:
             values[1::2] = -3e38
         raw[lo:hi] = values.astype("<f4").tobytes()
     path.write_bytes(bytes(raw))
+    # The card names its weights' SHA-256: name the poisoned ones.
+    card_path = model / "model.json"
+    card = json.loads(card_path.read_text())
+    card["weights_sha256"] = hashlib.sha256(bytes(raw)).hexdigest()
+    card_path.write_text(json.dumps(card))
 
 
 def test_a_modes_own_nan_is_not_blamed_on_the_callers_action(

@@ -94,6 +94,11 @@ pub struct ModelCard {
     pub data: Vec<DataFile>,
     /// nearmiss version.
     pub nearmiss_version: String,
+    /// SHA-256 of `model.safetensors`: the card (written last) names the weights it goes with,
+    /// so a directory torn by an interrupted retraining is refused. Absent in cards made before
+    /// it existed, which load unchecked.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub weights_sha256: Option<String>,
 }
 
 /// What `train_low_level` reports.
@@ -204,6 +209,7 @@ pub fn train_low_level(
         validation_l1: kept.validation_l1.clone(),
         data: files,
         nearmiss_version: env!("CARGO_PKG_VERSION").into(),
+        weights_sha256: Some(nearmiss_output::sha256(&trained.weights)),
     };
     let mut csv = String::from("epoch,train_loss,validation_loss");
     for n in &names {
@@ -343,6 +349,15 @@ impl LowLevelModel {
     }
 
     fn with_weights(card: ModelCard, weights: &[u8], wpath: &str) -> Result<Self, ModelError> {
+        if let Some(want) = &card.weights_sha256 {
+            if &nearmiss_output::sha256(weights) != want {
+                return Err(mismatch(
+                    wpath,
+                    "does not match the SHA-256 its model.json names (an interrupted write tore \
+                     the pair, or one file was replaced): train again, or restore both files",
+                ));
+            }
+        }
         let net = load_inference(&card.shape, weights)
             .map_err(|e| mismatch(wpath, format!("corrupt or mismatched weights: {e}")))?;
         Ok(Self {
@@ -651,6 +666,30 @@ mod tests {
         }
     }
 
+    /// Weights that are not the ones the card names (a retraining killed between writing the
+    /// weights and the card, or a file copied over) are refused.
+    #[test]
+    fn a_card_and_other_weights_are_refused() {
+        let s = scenario();
+        let (one, two) = (tmp("pair-one"), tmp("pair-two"));
+        train_into(&s, &[12, 12], &one, 0).unwrap();
+        train_into(&s, &[12, 12], &two, 1).unwrap();
+        LowLevelModel::load(&one, &s).unwrap();
+        std::fs::copy(two.join("model.safetensors"), one.join("model.safetensors")).unwrap();
+        let e = LowLevelModel::load(&one, &s).unwrap_err().to_string();
+        assert!(e.contains("does not match the SHA-256"), "{e}");
+        // A card from before the hash existed loads unchecked.
+        let card = one.join("model.json");
+        let mut v: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(&card).unwrap()).unwrap();
+        v.as_object_mut().unwrap().remove("weights_sha256");
+        std::fs::write(&card, v.to_string()).unwrap();
+        LowLevelModel::load(&one, &s).unwrap();
+        for d in [one, two] {
+            std::fs::remove_dir_all(d).unwrap();
+        }
+    }
+
     /// A card the loader would refuse is not written at all.
     #[test]
     fn an_unloadable_card_is_never_written() {
@@ -757,10 +796,17 @@ mod tests {
         nan[n - 4..].copy_from_slice(&f32::NAN.to_le_bytes());
         std::fs::write(&w, &nan).unwrap();
         let e = LowLevelModel::load(&out, &s).unwrap_err().to_string();
+        assert!(e.contains("does not match the SHA-256"), "{e}");
+        // Even beside a card that names them (made so), NaN weights are refused.
+        let mut v: serde_json::Value = serde_json::from_str(&original).unwrap();
+        v["weights_sha256"] = nearmiss_output::sha256(&nan).into();
+        std::fs::write(&card_path, v.to_string()).unwrap();
+        let e = LowLevelModel::load(&out, &s).unwrap_err().to_string();
         assert!(
             e.contains("non-finite") && e.contains("model.safetensors"),
             "{e}"
         );
+        std::fs::write(&card_path, &original).unwrap();
         std::fs::write(&w, &bytes).unwrap();
         LowLevelModel::load(&out, &s).unwrap();
         std::fs::remove_dir_all(&out).unwrap();
