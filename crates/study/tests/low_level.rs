@@ -100,9 +100,10 @@ fn mismatched_or_corrupt_models_are_refused() {
     let w = out.join("model.safetensors");
     let bytes = std::fs::read(&w).unwrap();
     std::fs::write(&w, &bytes[..bytes.len() / 2]).unwrap();
+    // (The card names its weights' SHA-256, so truncated weights are caught by the hash.)
     let e = LowLevelModel::load(&out, &s).unwrap_err().to_string();
     assert!(
-        e.contains("model.safetensors") && e.contains("corrupt"),
+        e.contains("model.safetensors") && e.contains("does not match the SHA-256"),
         "{e}"
     );
     std::fs::write(&w, &bytes).unwrap();
