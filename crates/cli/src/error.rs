@@ -91,6 +91,52 @@ pub fn report(e: &anyhow::Error) -> ExitCode {
     ExitCode::from(exit_code(e))
 }
 
+/// The last panic's message and place, kept by the hook for [`catch_panics`].
+static LAST_PANIC: std::sync::Mutex<Option<String>> = std::sync::Mutex::new(None);
+
+/// Replaces the default panic message ("thread 'main' panicked at …", then exit 101) with a
+/// hook that only records it: a panic a library catches (the Parquet decoder's, on a corrupt
+/// file) then prints nothing, and one nobody catches is reported by [`catch_panics`] as the
+/// internal error it is. With `RUST_BACKTRACE` set, the default message is printed as well.
+pub fn quiet_panics() {
+    let default = std::panic::take_hook();
+    let verbose = std::env::var_os("RUST_BACKTRACE").is_some_and(|v| v != "0");
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info
+            .payload()
+            .downcast_ref::<&str>()
+            .map(|s| s.to_string())
+            .or_else(|| info.payload().downcast_ref::<String>().cloned())
+            .unwrap_or_else(|| "(no message)".into());
+        let place = info
+            .location()
+            .map(|l| format!(" at {}:{}", l.file(), l.line()))
+            .unwrap_or_default();
+        *LAST_PANIC.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("{payload}{place}"));
+        if verbose {
+            default(info);
+        }
+    }));
+}
+
+/// Runs the command; a panic that reaches here (a bug, whatever the input) becomes an internal
+/// error with exit code 1 and a message saying so, never exit 101.
+pub fn catch_panics(run: impl FnOnce() -> anyhow::Result<()>) -> anyhow::Result<()> {
+    match std::panic::catch_unwind(std::panic::AssertUnwindSafe(run)) {
+        Ok(result) => result,
+        Err(_) => {
+            let what = LAST_PANIC
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .take()
+                .unwrap_or_else(|| "(no message)".into());
+            Err(anyhow::anyhow!(
+                "internal error (a bug in nearmiss, not your input's fault; please report it with the command you ran): {what}"
+            ))
+        }
+    }
+}
+
 /// `nearmiss replay … | head` closes stdout early; that is not an error.
 fn is_broken_pipe(e: &anyhow::Error) -> bool {
     e.chain().any(|c| {

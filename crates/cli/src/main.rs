@@ -58,7 +58,8 @@ fn main() -> ExitCode {
     if let Err(e) = nearmiss_output::clean_up_on_signals() {
         eprintln!("warning: temporary files will not be removed on Ctrl-C: {e}");
     }
-    let result = match cli.command {
+    error::quiet_panics();
+    let result = error::catch_panics(|| match cli.command {
         Command::Replay(args) => commands::replay::run(args),
         Command::Render(args) => commands::render::run(args),
         Command::Scenarios(args) => commands::scenarios::run(args),
@@ -69,7 +70,7 @@ fn main() -> ExitCode {
         Command::Eval(args) => commands::eval::run(args),
         Command::Reproduce(args) => commands::reproduce::run(args),
         Command::Bench(b) => commands::bench::run(b),
-    };
+    });
     match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => error::report(&e),
