@@ -124,26 +124,11 @@ impl<W: std::io::Write> std::io::Write for HashingWriter<W> {
     }
 }
 
-/// The checksum of the file at `path`, read in 1 MiB pieces.
+/// The checksum of the file at `path` (hashed by `nearmiss_output`, the one file hasher).
 pub(crate) fn checksum_file(path: &Path) -> std::io::Result<DataChecksum> {
-    use sha2::Digest;
-    use std::io::Read;
-    let mut file = std::fs::File::open(path)?;
-    let mut hasher = sha2::Sha256::new();
-    let mut buf = vec![0u8; 1 << 20];
-    let mut bytes = 0u64;
-    loop {
-        let n = file.read(&mut buf)?;
-        if n == 0 {
-            break;
-        }
-        hasher.update(&buf[..n]);
-        bytes += n as u64;
-    }
-    Ok(DataChecksum {
-        bytes,
-        sha256: sha256_hex(&hasher.finalize()),
-    })
+    let bytes = std::fs::metadata(path)?.len();
+    let sha256 = nearmiss_output::sha256_file(path)?;
+    Ok(DataChecksum { bytes, sha256 })
 }
 
 /// Where the scenario came from.
