@@ -47,7 +47,11 @@ use arrow_buffer::{Buffer, OffsetBuffer};
 use arrow_schema::{DataType, SchemaRef};
 use nearmiss_output::AtomicFile;
 use nearmiss_scenarios::rng::{episode_rng, Process};
-use nearmiss_scenarios::{run_episode, Env, Expert, Policy, Scenario, Setting, SettingChoice};
+use nearmiss_scenarios::rng::Rng;
+use nearmiss_scenarios::{
+    run_episode, Env, Expert, Observation, Policy, Scenario, Setting, SettingChoice,
+};
+use nearmiss_sim::Control;
 use parquet::arrow::ArrowWriter;
 use parquet::basic::{Compression, Encoding, ZstdLevel};
 use parquet::file::metadata::KeyValue;
@@ -233,6 +237,7 @@ fn sidecar_for(scenario: &Scenario, config: &CollectConfig) -> Sidecar {
         chunk_episodes: config.chunk_episodes,
         compression: format!("zstd({})", config.zstd_level),
         driver: None,
+        person: None,
         data: None,
     }
 }
@@ -401,47 +406,118 @@ fn record_episode<P: Policy + ?Sized>(
     Ok(summary.steps)
 }
 
+/// Who drives the recorded episodes, and whose actions the rows hold.
+#[derive(Clone, Copy)]
+enum Source<'a> {
+    /// The mode's expert drives and its actions are recorded.
+    Expert,
+    /// Another policy drives; the expert labels (DAgger).
+    Driven(&'a Driver<'a>),
+    /// Recorded actions are played back and recorded (a person's driving).
+    Playback(&'a Playback),
+}
+
+/// The policies of one group of episodes: the expert, and the driver if there is one.
+struct GroupPolicies {
+    expert: Expert,
+    driving: Option<Box<dyn Policy>>,
+}
+
+impl GroupPolicies {
+    fn new(scenario: &Scenario, mode: usize, source: Source<'_>) -> Self {
+        Self {
+            expert: scenario.expert(mode),
+            driving: match source {
+                Source::Driven(d) => Some((d.make)()),
+                _ => None,
+            },
+        }
+    }
+
+    /// Episode `e` under `source`, its rows appended to `cols` (see [`record_episode`]).
+    fn record(
+        &mut self,
+        env: &mut Env,
+        source: Source<'_>,
+        config: &CollectConfig,
+        e: u64,
+        cols: &mut Columns,
+        after_row: &mut dyn FnMut(&mut Columns),
+    ) -> Result<u32, DemosError> {
+        let (seed, mode) = (config.seed, config.mode as u8);
+        match (source, self.driving.as_deref_mut()) {
+            (Source::Playback(p), _) => {
+                let actions = p.episodes.get(e as usize).map(Vec::as_slice).unwrap_or(&[]);
+                let mut policy = PlaybackPolicy { actions, next: 0 };
+                let steps = record_episode(env, &mut policy, None, seed, e, mode, cols, after_row)?;
+                if steps as usize != actions.len() {
+                    return Err(DemosError::InvalidOptions(format!(
+                        "episode {e} played back ended after {steps} steps but {} actions were \
+                         recorded: the actions were recorded on another scenario or version",
+                        actions.len()
+                    )));
+                }
+                Ok(steps)
+            }
+            (_, Some(p)) => record_episode(
+                env,
+                p,
+                Some(&mut self.expert),
+                seed,
+                e,
+                mode,
+                cols,
+                after_row,
+            ),
+            (_, None) => record_episode(
+                env,
+                &mut self.expert,
+                None,
+                seed,
+                e,
+                mode,
+                cols,
+                after_row,
+            ),
+        }
+    }
+}
+
+/// Plays recorded actions back, one per step (zero after the last, which a faithful playback
+/// never reaches).
+struct PlaybackPolicy<'a> {
+    actions: &'a [Control],
+    next: usize,
+}
+
+impl Policy for PlaybackPolicy<'_> {
+    fn reset(&mut self, _rng: &mut Rng) {
+        self.next = 0;
+    }
+    fn act(&mut self, _obs: &Observation, _rng: &mut Rng) -> Control {
+        let a = self.actions.get(self.next).copied().unwrap_or_default();
+        self.next += 1;
+        a
+    }
+}
+
 /// Episodes `first..end` (one group) with a fresh environment and expert (and driver).
 fn record_group(
     scenario: &Arc<Scenario>,
     config: &CollectConfig,
-    driver: Option<&Driver<'_>>,
+    source: Source<'_>,
     first: u64,
     end: u64,
     capacity: usize,
 ) -> Result<Columns, DemosError> {
     let mut env = Env::new(Arc::clone(scenario), config.setting);
-    let mut expert = scenario.expert(config.mode);
-    let mut driving = driver.map(|d| (d.make)());
+    let mut policies = GroupPolicies::new(scenario, config.mode, source);
     let image_bytes: Vec<usize> = ImageLayout::of(scenario)
         .map(|l| l.image_bytes)
         .unwrap_or_default();
     let mut cols = Columns::new(scenario.layout.len(), &image_bytes, capacity);
     for e in first..end {
-        let mode = config.mode as u8;
-        let keep = &mut |_: &mut Columns| {};
-        match driving.as_deref_mut() {
-            Some(p) => record_episode(
-                &mut env,
-                p,
-                Some(&mut expert),
-                config.seed,
-                e,
-                mode,
-                &mut cols,
-                keep,
-            )?,
-            None => record_episode(
-                &mut env,
-                &mut expert,
-                None,
-                config.seed,
-                e,
-                mode,
-                &mut cols,
-                keep,
-            )?,
-        };
+        policies.record(&mut env, source, config, e, &mut cols, &mut |_| {})?;
     }
     Ok(cols)
 }
@@ -452,7 +528,7 @@ fn record_group(
 fn stream_episodes(
     scenario: &Arc<Scenario>,
     config: &CollectConfig,
-    driver: Option<&Driver<'_>>,
+    source: Source<'_>,
     layout: &ImageLayout,
     send: &mut dyn FnMut(Columns) -> bool,
     progress: &(dyn Fn(u64) + Sync),
@@ -461,13 +537,11 @@ fn stream_episodes(
     let fresh = || Columns::new(obs_dim, &layout.image_bytes, layout.batch_rows);
     let mut cols = fresh();
     let mut writer_gone = false;
-    let mode = config.mode as u8;
     let n = config.episodes;
     for first in (0..n).step_by(GROUP_EPISODES as usize) {
         // A fresh environment and expert (and driver) per group, as `record_group`.
         let mut env = Env::new(Arc::clone(scenario), config.setting);
-        let mut expert = scenario.expert(config.mode);
-        let mut driving = driver.map(|d| (d.make)());
+        let mut policies = GroupPolicies::new(scenario, config.mode, source);
         for e in first..(first + GROUP_EPISODES).min(n) {
             let hand_on = &mut |c: &mut Columns| {
                 if writer_gone {
@@ -476,28 +550,7 @@ fn stream_episodes(
                     writer_gone = !send(std::mem::replace(c, fresh()));
                 }
             };
-            match driving.as_deref_mut() {
-                Some(p) => record_episode(
-                    &mut env,
-                    p,
-                    Some(&mut expert),
-                    config.seed,
-                    e,
-                    mode,
-                    &mut cols,
-                    hand_on,
-                )?,
-                None => record_episode(
-                    &mut env,
-                    &mut expert,
-                    None,
-                    config.seed,
-                    e,
-                    mode,
-                    &mut cols,
-                    hand_on,
-                )?,
-            };
+            policies.record(&mut env, source, config, e, &mut cols, hand_on)?;
             if writer_gone {
                 return Ok(());
             }
@@ -569,6 +622,49 @@ pub fn collect(
     out: &Path,
     progress: &(dyn Fn(u64) + Sync),
 ) -> Result<CollectSummary, DemosError> {
+    let source = driver.map_or(Source::Expert, Source::Driven);
+    collect_from(scenario, config, source, out, progress)
+}
+
+/// Recorded driving to play back ([`collect_playback`]): a person's episodes.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Playback {
+    /// Who drove, recorded in the sidecar's `driver` (e.g. `human`).
+    pub driver: String,
+    /// An anonymous id of the person, recorded in the sidecar's `person`.
+    pub person: Option<String>,
+    /// The actions of episodes `0..`, one per step, as the environment applied them.
+    pub episodes: Vec<Vec<Control>>,
+}
+
+/// Writes the episodes of `playback` — episode k of `config.seed` driven by its recorded
+/// actions, labelled with those actions, as demonstrations of mode `config.mode` — exactly as
+/// [`collect`] writes an expert's. `config.episodes` must equal the number of recorded
+/// episodes. The environment is deterministic, so each replayed episode is the one that was
+/// driven; one that ends after another number of steps than was recorded is refused.
+pub fn collect_playback(
+    scenario: &Arc<Scenario>,
+    config: &CollectConfig,
+    playback: &Playback,
+    out: &Path,
+) -> Result<CollectSummary, DemosError> {
+    if config.episodes != playback.episodes.len() as u64 {
+        return Err(DemosError::InvalidOptions(format!(
+            "{} episodes asked for but {} recorded",
+            config.episodes,
+            playback.episodes.len()
+        )));
+    }
+    collect_from(scenario, config, Source::Playback(playback), out, &|_| {})
+}
+
+fn collect_from(
+    scenario: &Arc<Scenario>,
+    config: &CollectConfig,
+    source: Source<'_>,
+    out: &Path,
+    progress: &(dyn Fn(u64) + Sync),
+) -> Result<CollectSummary, DemosError> {
     if config.mode >= scenario.mode_count() {
         return Err(DemosError::InvalidOptions(format!(
             "mode index {} but scenario {} has {} modes",
@@ -588,7 +684,14 @@ pub fn collect(
         nearmiss_output::check_writable(p)?;
     }
     let mut sidecar = sidecar_for(scenario, config);
-    sidecar.driver = driver.map(|d| d.name.clone());
+    match source {
+        Source::Expert => {}
+        Source::Driven(d) => sidecar.driver = Some(d.name.clone()),
+        Source::Playback(p) => {
+            sidecar.driver = Some(p.driver.clone());
+            sidecar.person = p.person.clone();
+        }
+    }
     let images = ImageLayout::of(scenario);
     let image_columns: Vec<String> = sidecar.cameras.iter().map(|c| c.column.clone()).collect();
     let schema = schema::file_schema(&sidecar.observation.columns, &image_columns);
@@ -637,7 +740,7 @@ pub fn collect(
             let result = stream_episodes(
                 scenario,
                 config,
-                driver,
+                source,
                 layout,
                 &mut |cols| tx.send(cols).is_ok(),
                 progress,
@@ -672,7 +775,7 @@ pub fn collect(
                 let parts: Result<Vec<Columns>, DemosError> = groups
                     .par_iter()
                     .map(|&(a, b)| {
-                        let cols = record_group(scenario, config, driver, a, b, capacity)?;
+                        let cols = record_group(scenario, config, source, a, b, capacity)?;
                         progress(b - a);
                         Ok(cols)
                     })
@@ -744,7 +847,7 @@ mod tests {
                     setting: SettingChoice::Mixed,
                     ..CollectConfig::new(mode, 11, 40)
                 };
-                let cols = record_group(&s, &config, None, 0, 40, 0).unwrap();
+                let cols = record_group(&s, &config, Source::Expert, 0, 40, 0).unwrap();
                 let mut env = Env::new(Arc::clone(&s), config.setting);
                 let mut policy = s.expert(mode);
                 let mut row = 0usize;
@@ -779,6 +882,47 @@ mod tests {
         }
     }
 
+    /// A playback of the actions an expert applied writes the expert's own rows: the same
+    /// episodes, observations, actions and flags, whatever drove them.
+    #[test]
+    fn a_playback_of_recorded_actions_writes_the_episodes_that_were_driven() {
+        for name in ["merge", "halting-car"] {
+            let s = scenario(name);
+            let config = CollectConfig::new(1, 5, 6);
+            let mut env = Env::new(Arc::clone(&s), config.setting);
+            let mut expert = s.expert(1);
+            let episodes: Vec<Vec<Control>> = (0..6)
+                .map(|e| {
+                    let mut actions = Vec::new();
+                    run_episode(&mut env, &mut expert, 5, e, |rec| {
+                        actions.push(rec.outcome.info.applied)
+                    })
+                    .unwrap();
+                    actions
+                })
+                .collect();
+            let playback = Playback {
+                driver: "human".into(),
+                person: Some("p1".into()),
+                episodes: episodes.clone(),
+            };
+            let played = record_group(&s, &config, Source::Playback(&playback), 0, 6, 0).unwrap();
+            let expert_rows = record_group(&s, &config, Source::Expert, 0, 6, 0).unwrap();
+            assert_eq!(played.episode, expert_rows.episode, "{name}");
+            assert_eq!(played.obs, expert_rows.obs, "{name}");
+            assert_eq!(played.steer, expert_rows.steer, "{name}");
+            assert_eq!(played.accel, expert_rows.accel, "{name}");
+            assert_eq!(played.collision, expert_rows.collision, "{name}");
+            // One action too few: the episode does not end where the recording says.
+            let mut short = playback.clone();
+            short.episodes[2].pop();
+            let err = record_group(&s, &config, Source::Playback(&short), 0, 6, 0)
+                .err()
+                .expect("a truncated recording is refused");
+            assert!(err.to_string().contains("episode 2"), "{err}");
+        }
+    }
+
     /// With a driver, the rows are the driver's states labelled by the expert: a driver that
     /// never steers keeps the merge ego in its lane, while the labels ask to change lanes.
     #[test]
@@ -801,7 +945,7 @@ mod tests {
             name: "straight".into(),
             make: &make,
         };
-        let cols = record_group(&s, &config, Some(&driver), 0, 8, 0).unwrap();
+        let cols = record_group(&s, &config, Source::Driven(&driver), 0, 8, 0).unwrap();
         let x = s
             .component_names()
             .iter()
@@ -815,7 +959,7 @@ mod tests {
             cols.steer.iter().any(|&u| u > 0.1),
             "the expert's labels steer into the through lane"
         );
-        let plain = record_group(&s, &config, None, 0, 8, 0).unwrap();
+        let plain = record_group(&s, &config, Source::Expert, 0, 8, 0).unwrap();
         assert!(
             plain.obs[x].iter().any(|&v| v < 23.0),
             "the expert itself merges"
@@ -826,7 +970,7 @@ mod tests {
     fn first_row_holds_the_reset_observation() {
         let s = scenario("halting-car");
         let config = CollectConfig::new(0, 5, 1);
-        let cols = record_group(&s, &config, None, 3, 4, 0).unwrap();
+        let cols = record_group(&s, &config, Source::Expert, 3, 4, 0).unwrap();
         let mut env = Env::new(Arc::clone(&s), config.setting);
         let obs = env
             .reset(nearmiss_scenarios::rng::EpisodeKey::new(5, s.name(), 3))

@@ -22,7 +22,10 @@ pub mod read;
 pub mod schema;
 pub mod sidecar;
 
-pub use collect::{collect, mode_index, CollectConfig, CollectSummary, Driver, ImageLayout};
+pub use collect::{
+    collect, collect_playback, mode_index, CollectConfig, CollectSummary, Driver, ImageLayout,
+    Playback,
+};
 pub use error::DemosError;
 pub use read::{read_demos, read_images, read_sidecar, CameraImages, Demos};
 pub use sidecar::{

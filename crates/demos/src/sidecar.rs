@@ -81,6 +81,10 @@ pub struct Sidecar {
     /// expert's actions (DAgger). Absent for plain expert demonstrations.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub driver: Option<String>,
+    /// An anonymous id of the person who drove (`driver` `human`, recorded by `nearmiss
+    /// serve`'s drive page). Absent otherwise.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub person: Option<String>,
     /// Size and SHA-256 of the data file. Required in the sidecar file; absent from the copy
     /// embedded in the Parquet footer.
     #[serde(default, skip_serializing_if = "Option::is_none")]

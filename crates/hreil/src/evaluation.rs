@@ -20,7 +20,7 @@ use nearmiss_scenarios::{
 };
 use rand::RngExt;
 use rayon::prelude::*;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::sync::Arc;
 
@@ -113,7 +113,7 @@ pub struct EvalConfig {
 }
 
 /// One low-level step of a recorded episode.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct TrajectoryStep {
     /// Time after the step, seconds.
     pub t: f64,
@@ -129,10 +129,17 @@ pub struct TrajectoryStep {
     pub mode: usize,
     /// The other vehicles' centres, metres.
     pub vehicles: Vec<(f64, f64)>,
+    /// Steering applied in this step, radians (so that a replay can re-simulate the episode
+    /// exactly: the environment is deterministic given the episode and the ego's actions).
+    #[serde(default)]
+    pub steer: f64,
+    /// Acceleration applied in this step, m/s².
+    #[serde(default)]
+    pub accel: f64,
 }
 
 /// A recorded episode.
-#[derive(Clone, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Recording {
     /// Its summary.
     pub summary: EpisodeSummaryJson,
@@ -141,12 +148,12 @@ pub struct Recording {
 }
 
 /// [`EpisodeSummary`] in a serialisable form.
-#[derive(Clone, Copy, Debug, PartialEq, Serialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct EpisodeSummaryJson {
     /// Episode index.
     pub episode: u64,
     /// `difficult` or `easy`.
-    pub setting: &'static str,
+    pub setting: String,
     /// Sum of rewards.
     pub reward: f64,
     /// Simulated time, seconds.
@@ -161,7 +168,7 @@ impl From<&EpisodeSummary> for EpisodeSummaryJson {
     fn from(e: &EpisodeSummary) -> Self {
         Self {
             episode: e.episode,
-            setting: e.setting.as_str(),
+            setting: e.setting.as_str().to_string(),
             reward: e.reward,
             time: e.time,
             collision: e.collision,
@@ -409,6 +416,68 @@ fn trajectory_step(e: &Env, mode: usize) -> TrajectoryStep {
         progress: e.observation().ego_progress,
         mode,
         vehicles,
+        steer: i.applied.steering,
+        accel: i.applied.acceleration,
+    }
+}
+
+/// `eval/recordings.json`: the recorded episodes of every method, with what a replay needs
+/// to re-simulate them (the scenario's source and the episodes' seed).
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Recordings {
+    /// Always [`RECORDINGS_FORMAT`].
+    pub format: String,
+    /// [`RECORDINGS_FORMAT_VERSION`].
+    pub format_version: u32,
+    /// The scenario's name.
+    pub scenario: String,
+    /// Where it was loaded from (a built-in name or a file).
+    pub origin: String,
+    /// Its full source (TOML), so that a replay needs nothing else.
+    pub source: String,
+    /// The master seed of the episodes (episode k is episode k of this seed).
+    pub seed: u64,
+    /// How settings were chosen: `mixed`, `difficult` or `easy`.
+    pub setting: String,
+    /// The scenario's mode names, in index order (a step's `mode` indexes them).
+    pub modes: Vec<String>,
+    /// Each method's recorded episodes, the same episode indices for every method.
+    pub methods: std::collections::BTreeMap<String, Vec<Recording>>,
+}
+
+/// [`Recordings::format`].
+pub const RECORDINGS_FORMAT: &str = "nearmiss-recordings";
+/// [`Recordings::format_version`].
+pub const RECORDINGS_FORMAT_VERSION: u32 = 1;
+
+impl Recordings {
+    /// The recordings of `results` (each method's `recordings`), played in `scenario` with
+    /// master seed `seed`.
+    pub fn of(
+        scenario: &Scenario,
+        seed: u64,
+        setting: SettingChoice,
+        results: &[MethodResult],
+    ) -> Self {
+        Self {
+            format: RECORDINGS_FORMAT.into(),
+            format_version: RECORDINGS_FORMAT_VERSION,
+            scenario: scenario.name().into(),
+            origin: scenario.origin.clone(),
+            source: scenario.source.clone(),
+            seed,
+            setting: match setting {
+                SettingChoice::Mixed => "mixed",
+                SettingChoice::Difficult => "difficult",
+                SettingChoice::Easy => "easy",
+            }
+            .into(),
+            modes: scenario.spec.modes.iter().map(|m| m.name.clone()).collect(),
+            methods: results
+                .iter()
+                .map(|r| (r.name.clone(), r.recordings.clone()))
+                .collect(),
+        }
     }
 }
 

@@ -28,11 +28,14 @@ pub enum Purpose {
     Evaluation,
     /// The completion-rate curve's runs.
     Completion,
+    /// Episodes a person drives by hand (`nearmiss serve`'s drive page): index =
+    /// [`human_index`] of (person, mode).
+    HumanDemonstrations,
 }
 
 impl Purpose {
     /// Every purpose, in a fixed order.
-    pub const ALL: [Purpose; 8] = [
+    pub const ALL: [Purpose; 9] = [
         Purpose::Demonstrations,
         Purpose::NoisyDemonstrations,
         Purpose::Dagger,
@@ -41,6 +44,7 @@ impl Purpose {
         Purpose::Ppo,
         Purpose::Evaluation,
         Purpose::Completion,
+        Purpose::HumanDemonstrations,
     ];
 
     /// Its name (as in a run's configuration).
@@ -54,6 +58,7 @@ impl Purpose {
             Purpose::Ppo => "ppo",
             Purpose::Evaluation => "evaluation",
             Purpose::Completion => "completion",
+            Purpose::HumanDemonstrations => "human-demonstrations",
         }
     }
 
@@ -61,6 +66,12 @@ impl Purpose {
     pub fn trains(self) -> bool {
         !matches!(self, Purpose::Evaluation | Purpose::Completion)
     }
+}
+
+/// The [`Purpose::HumanDemonstrations`] index of `person` (an anonymous id) driving `mode`:
+/// each person has their own episodes of each mode.
+pub fn human_index(person: &str, mode: usize) -> u64 {
+    hash_words(&[fnv1a64(person.as_bytes()), mode as u64])
 }
 
 /// The DAgger index of `mode` in round `round`.
@@ -103,6 +114,8 @@ impl SeedPlan {
                 Purpose::Dagger => (1..=dagger_rounds)
                     .flat_map(|r| (0..modes).map(move |m| dagger_index(r, m)))
                     .collect(),
+                // Per person: not known to a study (a study given human data records the files).
+                Purpose::HumanDemonstrations => vec![],
                 _ => vec![0],
             };
             for i in indices {

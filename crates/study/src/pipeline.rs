@@ -23,7 +23,9 @@ use crate::figures::draw_figures;
 use crate::imitation::{train_low_level, ImitationError};
 use crate::report::{write_report, write_results};
 use nearmiss_demos::{collect, CollectConfig, Driver};
-use nearmiss_hreil::evaluation::{self, EvalConfig, MethodResult, MethodSummary, Models};
+use nearmiss_hreil::evaluation::{
+    self, EvalConfig, MethodResult, MethodSummary, Models, Recordings,
+};
 use nearmiss_hreil::low_level::{LowLevelModel, ModelError};
 use nearmiss_hreil::switcher::{run_paths, train_switcher, SwitcherError};
 use nearmiss_learn::LearnError;
@@ -581,6 +583,12 @@ impl ScenarioRun<'_> {
             nearmiss_output::write(
                 &eval_dir.join("results.json"),
                 &serde_json::to_vec_pretty(&doc).unwrap_or_default(),
+            )?;
+            // The recorded episodes, for `nearmiss serve`'s replay and `nearmiss survey make`.
+            let recordings = Recordings::of(&s, eval_seed, cfg.setting, &me.results);
+            nearmiss_output::write(
+                &eval_dir.join("recordings.json"),
+                &serde_json::to_vec(&recordings).unwrap_or_default(),
             )?;
             Ok(())
         })?;

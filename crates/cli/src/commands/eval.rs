@@ -69,9 +69,28 @@ pub struct Args {
     /// Where to write the results (default RUN/eval/results.json).
     #[arg(long)]
     out: Option<PathBuf>,
+    /// Record the first N episodes of every method, step by step, beside the results
+    /// (`recordings.json`, or `recordings-seed-S.json` beside `results-seed-S.json`), for
+    /// `nearmiss serve`'s replay page and `nearmiss survey make`.
+    #[arg(long, default_value_t = 0, value_name = "N")]
+    record: u64,
     /// Print the results as JSON instead of a table.
     #[arg(long)]
     json: bool,
+}
+
+/// Where the recordings go: beside the results, `results` in the name becoming `recordings`.
+pub fn recordings_path(results: &Path) -> PathBuf {
+    let name = results
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let renamed = if name.contains("results") {
+        name.replacen("results", "recordings", 1)
+    } else {
+        format!("{name}.recordings.json")
+    };
+    results.with_file_name(renamed)
 }
 
 /// Runs the command.
@@ -135,7 +154,7 @@ pub fn run(args: Args) -> Result<()> {
         seed,
         setting: args.setting.into(),
         decision_steps: None,
-        record: 0,
+        record: args.record.min(args.episodes),
     };
     let out = args.out.clone().or_else(|| {
         args.run.as_ref().map(|r| {
@@ -147,8 +166,14 @@ pub fn run(args: Args) -> Result<()> {
             }
         })
     });
+    if args.record > 0 && out.is_none() {
+        user_bail!("--record needs --out FILE or --run DIR: the recordings are written beside the results");
+    }
     // Before the evaluation, so that a bad --out fails at once.
     if let Some(path) = &out {
+        if args.record > 0 {
+            nearmiss_output::check_writable(&recordings_path(path))?;
+        }
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| {
                 anyhow::Error::new(e).context(format!("creating {}", dir.display()))
@@ -178,6 +203,10 @@ pub fn run(args: Args) -> Result<()> {
     let text = serde_json::to_string_pretty(&doc)?;
     if let Some(path) = &out {
         write_atomically(path, text.as_bytes())?;
+        if args.record > 0 {
+            let recordings = evaluation::Recordings::of(&scenario, seed, config.setting, &results);
+            write_atomically(&recordings_path(path), &serde_json::to_vec(&recordings)?)?;
+        }
     }
     if args.json {
         println!("{text}");

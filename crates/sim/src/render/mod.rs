@@ -28,9 +28,22 @@ mod svg;
 
 pub use animation::GifRecorder;
 pub use raster::{render_pixmap, render_png};
+pub use scene::{Item, Prim};
 pub use svg::render_svg;
 
+/// The display list every output draws, for drawing elsewhere (a web page's canvas): the image
+/// size in pixels and every filled shape, back to front, in pixel coordinates — exactly what
+/// [`render_png`] rasterises.
+///
+/// # Errors
+/// As [`render_pixmap`]: an invalid scale or world size, or an image too large.
+pub fn display_list(world: &World, opts: &RenderOptions) -> Result<(u32, u32, Vec<Item>), RenderError> {
+    let view = scene::View::checked(world, opts)?;
+    Ok((view.width_px, view.height_px, scene::display_list(world, &view)))
+}
+
 use crate::color::Color;
+use crate::world::World;
 
 /// The largest image side [`render_pixmap`] accepts, pixels.
 pub const MAX_IMAGE_SIDE: u32 = 16384;

@@ -71,9 +71,9 @@ impl View {
     }
 }
 
-/// A filled primitive, in pixels.
+/// A filled primitive, in pixels (origin top-left, rows grow downwards).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) enum Prim {
+pub enum Prim {
     /// A convex quadrilateral.
     Quad([(f64, f64); 4]),
     /// A disc.
@@ -103,10 +103,13 @@ impl Prim {
 
 /// One thing to draw.
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub(crate) struct Item {
-    /// What it is (used as the SVG class).
+pub struct Item {
+    /// What it is (the SVG class): an entity kind (`car`, `rectangle-building`, …) or
+    /// `windshield`.
     pub class: &'static str,
+    /// Its fill.
     pub color: Color,
+    /// Its shape, in pixels.
     pub prim: Prim,
 }
 
