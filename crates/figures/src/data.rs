@@ -118,6 +118,36 @@ pub struct LearningSeries {
     pub points: Vec<(f64, f64)>,
 }
 
+/// The frame of [`rating_bars`](crate::rating_bars): title, axis and scale.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RatingChart {
+    /// The figure's title.
+    pub title: String,
+    /// The y axis description, e.g. "rating (mean ± 95 % CI)".
+    pub y_desc: String,
+    /// The rating scale `(lowest, highest)`, e.g. `(1.0, 7.0)`: the y axis spans it and bars
+    /// rise from its lowest rating.
+    pub scale: (f64, f64),
+    /// A muted line under the title (e.g. which test the annotations report), if any.
+    pub note: Option<String>,
+}
+
+/// One method's bar in [`rating_bars`](crate::rating_bars).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RatingBar {
+    /// Method name (colours and display names as in [`MethodStats::name`]).
+    pub name: String,
+    /// Mean rating, on the chart's scale. NaN = not available.
+    #[serde(with = "nan_as_null")]
+    pub mean: f64,
+    /// 95 % interval of the mean `(low, high)`, on the same scale; `None` = no whisker.
+    pub ci95: Option<(f64, f64)>,
+    /// Number of ratings behind the mean.
+    pub n: usize,
+    /// Text above the bar, e.g. "** p = 0.0012" for a test against the reference method.
+    pub annotation: Option<String>,
+}
+
 /// Serde helper: NaN and infinities are written as `null`; `null` reads back as NaN.
 mod nan_as_null {
     use serde::{Deserialize, Deserializer, Serializer};

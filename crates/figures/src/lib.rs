@@ -14,6 +14,7 @@
 //! | [`completion_curve`] | completion rate vs time limit (Cross Traffic) | 800 × 500 |
 //! | [`learning_curve`] | PPO learning curves | 800 × 500 |
 //! | [`failure_map`] | where in parameter space a policy fails (a stress run) | 800 × 600 |
+//! | [`rating_bars`] | mean rating per method with 95 % intervals (the user study) | 800 × 500 |
 //! | [`camera_sheet`] | the top view beside what each camera sees (PNG only) | rows of 336-px panels |
 //!
 //! Colours are fixed per method name in every figure ([`method_colour`]): H-ReIL blue, IL
@@ -50,6 +51,7 @@ mod layout;
 mod learning;
 mod output;
 mod raster;
+mod ratings;
 mod sheet;
 mod speed;
 mod style;
@@ -58,12 +60,13 @@ mod trajectory;
 pub use bars::method_bars;
 pub use completion::completion_curve;
 pub use data::{
-    CompletionSeries, LearningSeries, MethodStats, ProfilePoint, Rect, SpeedRun, TrajectoryScene,
-    NO_MODE,
+    CompletionSeries, LearningSeries, MethodStats, ProfilePoint, RatingBar, RatingChart, Rect,
+    SpeedRun, TrajectoryScene, NO_MODE,
 };
 pub use failures::failure_map;
 pub use learning::learning_curve;
 pub use output::FigureError;
+pub use ratings::rating_bars;
 pub use sheet::{camera_sheet, sheet_pixels, Panel, SheetRow, PANEL_HEIGHT};
 pub use speed::speed_profile;
 pub use style::{display_name, method_colour};
