@@ -57,6 +57,10 @@ fn classify(cause: &(dyn std::error::Error + 'static)) -> Option<bool> {
         nearmiss_hreil::switcher::SwitcherError,
         nearmiss_study::StudyError,
         nearmiss_study::imitation::ImitationError,
+        nearmiss_serve::ServeError,
+        nearmiss_survey::StoreError,
+        nearmiss_survey::DesignError,
+        nearmiss_survey::ExportError,
     );
     if let Some(io) = cause.downcast_ref::<std::io::Error>() {
         return Some(nearmiss_output::io_is_user_error(io));

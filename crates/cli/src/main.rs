@@ -43,6 +43,11 @@ enum Command {
     Reproduce(commands::reproduce::Args),
     /// Estimate how rare a policy's failures are (cross-entropy search + importance sampling).
     Stress(commands::stress::Args),
+    /// The local web app: drive scenarios by hand, replay recorded episodes, run the user study.
+    Serve(commands::serve::Args),
+    /// The paper's user study: make a survey from a run, analyse its answers.
+    #[command(subcommand)]
+    Survey(commands::survey::Survey),
     /// Measure throughput.
     #[command(subcommand)]
     Bench(commands::bench::Bench),
@@ -72,6 +77,8 @@ fn main() -> ExitCode {
         Command::Eval(args) => commands::eval::run(args),
         Command::Reproduce(args) => commands::reproduce::run(args),
         Command::Stress(args) => commands::stress::run(args),
+        Command::Serve(args) => commands::serve::run(args),
+        Command::Survey(cmd) => commands::survey::run(cmd),
         Command::Bench(b) => commands::bench::run(b),
     });
     match result {

@@ -46,8 +46,8 @@ use arrow_array::{
 use arrow_buffer::{Buffer, OffsetBuffer};
 use arrow_schema::{DataType, SchemaRef};
 use nearmiss_output::AtomicFile;
-use nearmiss_scenarios::rng::{episode_rng, Process};
 use nearmiss_scenarios::rng::Rng;
+use nearmiss_scenarios::rng::{episode_rng, Process};
 use nearmiss_scenarios::{
     run_episode, Env, Expert, Observation, Policy, Scenario, Setting, SettingChoice,
 };
@@ -469,16 +469,9 @@ impl GroupPolicies {
                 cols,
                 after_row,
             ),
-            (_, None) => record_episode(
-                env,
-                &mut self.expert,
-                None,
-                seed,
-                e,
-                mode,
-                cols,
-                after_row,
-            ),
+            (_, None) => {
+                record_episode(env, &mut self.expert, None, seed, e, mode, cols, after_row)
+            }
         }
     }
 }

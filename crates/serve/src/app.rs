@@ -78,9 +78,10 @@ impl AppState {
                     .strip_prefix(run)
                     .ok()
                     .filter(|p| !p.as_os_str().is_empty())
-                    .map_or_else(|| file.display().to_string(), |p| {
-                        format!("{}/{}", run.display(), p.display())
-                    });
+                    .map_or_else(
+                        || file.display().to_string(),
+                        |p| format!("{}/{}", run.display(), p.display()),
+                    );
                 replays.push(replay::load(&file, label)?);
             }
         }
@@ -107,9 +108,16 @@ impl AppState {
     pub fn check_admin(&self, given: Option<&str>) -> Result<()> {
         match &self.admin_token {
             None => Ok(()),
-            Some(t) if given.is_some_and(|g| constant_time_eq(g.as_bytes(), t.as_bytes())) => Ok(()),
+            Some(t) if given.is_some_and(|g| constant_time_eq(g.as_bytes(), t.as_bytes())) => {
+                Ok(())
+            }
             Some(_) => Err(ServeError::Forbidden),
         }
+    }
+
+    /// How many recordings files the replay page offers.
+    pub fn replays_len(&self) -> usize {
+        self.replays.len()
     }
 
     /// The surveys, by id.
@@ -173,7 +181,10 @@ impl Server {
     }
 
     /// Serves until `shutdown` completes.
-    pub async fn run(self, shutdown: impl std::future::Future<Output = ()> + Send + 'static) -> std::io::Result<()> {
+    pub async fn run(
+        self,
+        shutdown: impl std::future::Future<Output = ()> + Send + 'static,
+    ) -> std::io::Result<()> {
         axum::serve(self.listener, router(self.state))
             .with_graceful_shutdown(shutdown)
             .await
@@ -196,7 +207,10 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/api/surveys", get(list_surveys))
         .route("/api/surveys/{id}", get(survey::info))
         .route("/api/surveys/{id}/participants", post(survey::start))
-        .route("/api/surveys/{id}/participants/{pid}", get(survey::progress))
+        .route(
+            "/api/surveys/{id}/participants/{pid}",
+            get(survey::progress),
+        )
         .route(
             "/api/surveys/{id}/participants/{pid}/items/{index}",
             get(survey::item),

@@ -8,7 +8,11 @@ const ASSETS: [(&str, &str, &str); 9] = [
     ("replay.html", HTML, include_str!("../assets/replay.html")),
     ("survey.html", HTML, include_str!("../assets/survey.html")),
     ("results.html", HTML, include_str!("../assets/results.html")),
-    ("style.css", "text/css; charset=utf-8", include_str!("../assets/style.css")),
+    (
+        "style.css",
+        "text/css; charset=utf-8",
+        include_str!("../assets/style.css"),
+    ),
     ("view.js", JS, include_str!("../assets/view.js")),
     ("drive.js", JS, include_str!("../assets/drive.js")),
     ("replay.js", JS, include_str!("../assets/replay.js")),

@@ -125,7 +125,11 @@ impl Session {
 
     /// Handles one request. `next_episode` is the person's next episode index of a mode (read
     /// from the store by the caller, which may block).
-    pub fn handle(&mut self, req: Request, next_episode: impl FnOnce(usize) -> Result<u64>) -> Result<Reply> {
+    pub fn handle(
+        &mut self,
+        req: Request,
+        next_episode: impl FnOnce(usize) -> Result<u64>,
+    ) -> Result<Reply> {
         match req {
             Request::Start { mode } => {
                 let s = Arc::clone(&self.scenario);
@@ -218,7 +222,9 @@ impl Session {
             }
             Request::Abandon => {
                 let had = self.driving.take().is_some();
-                Ok(Reply::json(json!({"type": "abandoned", "had_episode": had})))
+                Ok(Reply::json(
+                    json!({"type": "abandoned", "had_episode": had}),
+                ))
             }
         }
     }
@@ -266,7 +272,11 @@ pub async fn run(mut socket: WebSocket, mut session: Session) {
         let reply = match reply {
             Ok(r) => r,
             Err(e) => {
-                if socket.send(Message::Text(error_message(&e).into())).await.is_err() {
+                if socket
+                    .send(Message::Text(error_message(&e).into()))
+                    .await
+                    .is_err()
+                {
                     break;
                 }
                 continue;
@@ -310,20 +320,46 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("nearmiss-drive-{}", std::process::id()));
         let store = Arc::new(HumanStore::new(dir.clone(), 1));
         let mut session = Session::new(Arc::clone(&s), "tester".into(), store);
-        assert!(session
-            .handle(Request::Step { steer: 0.0, accel: 1.0 }, |_| Ok(0))
-            .is_err(), "no episode yet");
+        assert!(
+            session
+                .handle(
+                    Request::Step {
+                        steer: 0.0,
+                        accel: 1.0
+                    },
+                    |_| Ok(0)
+                )
+                .is_err(),
+            "no episode yet"
+        );
         let r = session
-            .handle(Request::Start { mode: "timid".into() }, |_| Ok(0))
+            .handle(
+                Request::Start {
+                    mode: "timid".into(),
+                },
+                |_| Ok(0),
+            )
             .unwrap();
         assert_eq!(r.json["type"], "episode");
         assert!(session
-            .handle(Request::Step { steer: f64::NAN, accel: 0.0 }, |_| Ok(0))
+            .handle(
+                Request::Step {
+                    steer: f64::NAN,
+                    accel: 0.0
+                },
+                |_| Ok(0)
+            )
             .is_err());
         let mut steps = 0;
         let saved = loop {
             let r = session
-                .handle(Request::Step { steer: 0.0, accel: 2.0 }, |_| Ok(0))
+                .handle(
+                    Request::Step {
+                        steer: 0.0,
+                        accel: 2.0,
+                    },
+                    |_| Ok(0),
+                )
                 .unwrap();
             steps += 1;
             assert_eq!(r.json["frame"]["step"], steps);

@@ -174,7 +174,10 @@ pub fn frame_of(
 /// and height as little-endian u16) and the pixels, row-major, 1 or 3 bytes each (depth mapped
 /// to grey, near bright, 50 m and beyond black).
 pub fn image_message(index: usize, image: &Image) -> Vec<u8> {
-    let (w, h) = (image.width.min(65535) as u16, image.height.min(65535) as u16);
+    let (w, h) = (
+        image.width.min(65535) as u16,
+        image.height.min(65535) as u16,
+    );
     let rgb = image.kind == ImageKind::Rgb;
     let mut out = Vec::with_capacity(6 + image.data.len());
     out.push(index.min(255) as u8);

@@ -196,12 +196,7 @@ impl HumanStore {
             person: Some(ep.person.clone()),
             episodes: logged
                 .iter()
-                .map(|l| {
-                    l.actions
-                        .iter()
-                        .map(|&[s, a]| Control::new(s, a))
-                        .collect()
-                })
+                .map(|l| l.actions.iter().map(|&[s, a]| Control::new(s, a)).collect())
                 .collect(),
         };
         let config = CollectConfig {
@@ -242,7 +237,11 @@ fn read_log(path: &Path) -> Result<(Vec<LoggedEpisode>, u64)> {
         if ep.episode != k as u64 {
             return Err(ServeError::Input {
                 path: path.to_path_buf(),
-                message: format!("line {}: episode {} where {k} was expected", k + 1, ep.episode),
+                message: format!(
+                    "line {}: episode {} where {k} was expected",
+                    k + 1,
+                    ep.episode
+                ),
             });
         }
         out.push(ep);

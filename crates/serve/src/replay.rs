@@ -163,8 +163,7 @@ pub fn replay(set: &RecordingSet, method: &str, rec: &Recording) -> Replay {
         };
         let n = k as u32 + 1;
         let i = out.info;
-        if (i.ego.x - step.x).abs() > PATH_TOLERANCE || (i.ego.y - step.y).abs() > PATH_TOLERANCE
-        {
+        if (i.ego.x - step.x).abs() > PATH_TOLERANCE || (i.ego.y - step.y).abs() > PATH_TOLERANCE {
             diverged_at.get_or_insert(n);
         }
         if i.collision {
@@ -239,8 +238,14 @@ pub fn listing(id: usize, set: &RecordingSet) -> Listing {
             ListedEpisode {
                 episode: e,
                 setting,
-                collision: methods.iter().map(|m| of(m).map(|x| x.summary.collision)).collect(),
-                time: methods.iter().map(|m| of(m).map(|x| x.summary.time)).collect(),
+                collision: methods
+                    .iter()
+                    .map(|m| of(m).map(|x| x.summary.collision))
+                    .collect(),
+                time: methods
+                    .iter()
+                    .map(|m| of(m).map(|x| x.summary.time))
+                    .collect(),
             }
         })
         .collect();
@@ -255,7 +260,11 @@ pub fn listing(id: usize, set: &RecordingSet) -> Listing {
 }
 
 /// Episode `episode` of `method` in `set`.
-pub fn find_recording<'a>(set: &'a RecordingSet, method: &str, episode: u64) -> Result<&'a Recording> {
+pub fn find_recording<'a>(
+    set: &'a RecordingSet,
+    method: &str,
+    episode: u64,
+) -> Result<&'a Recording> {
     set.recordings
         .methods
         .get(method)

@@ -167,7 +167,9 @@ pub fn run(args: Args) -> Result<()> {
         })
     });
     if args.record > 0 && out.is_none() {
-        user_bail!("--record needs --out FILE or --run DIR: the recordings are written beside the results");
+        user_bail!(
+            "--record needs --out FILE or --run DIR: the recordings are written beside the results"
+        );
     }
     // Before the evaluation, so that a bad --out fails at once.
     if let Some(path) = &out {

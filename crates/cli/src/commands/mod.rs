@@ -10,6 +10,8 @@ pub mod replay;
 pub mod reproduce;
 pub mod run;
 pub mod scenarios;
+pub mod serve;
 pub mod stress;
+pub mod survey;
 pub mod train_hl;
 pub mod train_il;

@@ -37,9 +37,16 @@ pub use svg::render_svg;
 ///
 /// # Errors
 /// As [`render_pixmap`]: an invalid scale or world size, or an image too large.
-pub fn display_list(world: &World, opts: &RenderOptions) -> Result<(u32, u32, Vec<Item>), RenderError> {
+pub fn display_list(
+    world: &World,
+    opts: &RenderOptions,
+) -> Result<(u32, u32, Vec<Item>), RenderError> {
     let view = scene::View::checked(world, opts)?;
-    Ok((view.width_px, view.height_px, scene::display_list(world, &view)))
+    Ok((
+        view.width_px,
+        view.height_px,
+        scene::display_list(world, &view),
+    ))
 }
 
 use crate::color::Color;

@@ -8,6 +8,8 @@
 //! A participant sees their own progress only; the results and the CSV export are the
 //! operator's (with `--public`, behind the admin token).
 
+pub mod make;
+
 use crate::app::AppState;
 use crate::error::{Result, ServeError};
 use crate::replay::{self, RecordingSet};
@@ -75,7 +77,12 @@ impl SurveySet {
 
     /// The frames of trajectory `id`, blind: no method, no modes, no observation.
     fn trajectory(&self, id: &str) -> Result<Arc<Value>> {
-        if let Some(v) = self.frames.lock().unwrap_or_else(|p| p.into_inner()).get(id) {
+        if let Some(v) = self
+            .frames
+            .lock()
+            .unwrap_or_else(|p| p.into_inner())
+            .get(id)
+        {
             return Ok(Arc::clone(v));
         }
         let t = self
@@ -90,7 +97,9 @@ impl SurveySet {
         let frames: Vec<Value> = r
             .frames
             .iter()
-            .map(|f| json!({"step": f.step, "t": f.t, "movers": f.movers, "collision": f.collision}))
+            .map(
+                |f| json!({"step": f.step, "t": f.t, "movers": f.movers, "collision": f.collision}),
+            )
             .collect();
         let v = Arc::new(json!({
             "scene": r.scene,
@@ -218,11 +227,13 @@ pub async fn item(
     let item_id = order
         .get(index)
         .ok_or_else(|| ServeError::NotFound(format!("item {index} of {}", order.len())))?;
-    let item = set
-        .survey
-        .item(item_id.as_str())
-        .ok_or_else(|| ServeError::Internal(format!("item {item_id:?} of the order is not in the survey")))?;
-    let base = json!({"index": index, "total": order.len(), "id": item_id.as_str(), "progress": progress});
+    let item = set.survey.item(item_id.as_str()).ok_or_else(|| {
+        ServeError::Internal(format!(
+            "item {item_id:?} of the order is not in the survey"
+        ))
+    })?;
+    let base =
+        json!({"index": index, "total": order.len(), "id": item_id.as_str(), "progress": progress});
     let mut v = base;
     match item {
         Item::Attention(a) => {
@@ -288,7 +299,9 @@ pub async fn results(
     st.check_admin(q.token.as_deref())?;
     let set = survey_of(&st, &id)?;
     let analysis = blocking(move || analysis_of(&set)).await?;
-    Ok(Json(json!({"analysis": analysis, "text": analysis.to_text()})))
+    Ok(Json(
+        json!({"analysis": analysis, "text": analysis.to_text()}),
+    ))
 }
 
 /// `GET /api/surveys/ID/export.csv`: every answer as CSV (admin).
@@ -302,7 +315,8 @@ pub async fn export_csv(
     let csv = blocking(move || {
         let answers = set.store.answers().map_err(store)?;
         // The CSV writer writes files atomically; a private temporary directory holds it.
-        let dir = std::env::temp_dir().join(format!("nearmiss-export-{}", crate::app::random_token()));
+        let dir =
+            std::env::temp_dir().join(format!("nearmiss-export-{}", crate::app::random_token()));
         std::fs::create_dir_all(&dir).map_err(|source| ServeError::Io {
             path: dir.clone(),
             source,
@@ -324,7 +338,10 @@ pub async fn export_csv(
         StatusCode::OK,
         [
             (header::CONTENT_TYPE, "text/csv; charset=utf-8"),
-            (header::CONTENT_DISPOSITION, "attachment; filename=\"answers.csv\""),
+            (
+                header::CONTENT_DISPOSITION,
+                "attachment; filename=\"answers.csv\"",
+            ),
         ],
         csv,
     )
