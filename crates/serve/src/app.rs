@@ -200,6 +200,7 @@ pub fn router(state: Arc<AppState>) -> Router {
         .route("/survey/{id}", get(survey_page))
         .route("/results/{id}", get(results_page))
         .route("/assets/{name}", get(asset))
+        .route("/favicon.ico", get(|| async { StatusCode::NO_CONTENT }))
         .route("/api/scenarios", get(list_scenarios))
         .route("/api/drive", get(drive_socket))
         .route("/api/replays", get(list_replays))

@@ -2,7 +2,7 @@
 //! are served: a request for anything else is a 404, so no path reaches the file system.
 
 /// `(name, content type, bytes)` of every asset.
-const ASSETS: [(&str, &str, &str); 9] = [
+const ASSETS: [(&str, &str, &str); 10] = [
     ("index.html", HTML, include_str!("../assets/index.html")),
     ("drive.html", HTML, include_str!("../assets/drive.html")),
     ("replay.html", HTML, include_str!("../assets/replay.html")),
@@ -16,6 +16,7 @@ const ASSETS: [(&str, &str, &str); 9] = [
     ("view.js", JS, include_str!("../assets/view.js")),
     ("drive.js", JS, include_str!("../assets/drive.js")),
     ("replay.js", JS, include_str!("../assets/replay.js")),
+    ("survey.js", JS, include_str!("../assets/survey.js")),
 ];
 
 const HTML: &str = "text/html; charset=utf-8";

@@ -173,15 +173,15 @@ pub fn run(args: Args) -> Result<()> {
     }
     // Before the evaluation, so that a bad --out fails at once.
     if let Some(path) = &out {
-        if args.record > 0 {
-            nearmiss_output::check_writable(&recordings_path(path))?;
-        }
         if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
             std::fs::create_dir_all(dir).map_err(|e| {
                 anyhow::Error::new(e).context(format!("creating {}", dir.display()))
             })?;
         }
         nearmiss_output::check_writable(path)?;
+        if args.record > 0 {
+            nearmiss_output::check_writable(&recordings_path(path))?;
+        }
     }
     let start = std::time::Instant::now();
     let results = evaluation::evaluate(&scenario, &models, &methods, &config)?;
