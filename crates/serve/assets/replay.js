@@ -55,11 +55,12 @@ async function load(ep) {
     try { r = await NM.api("GET", `/api/replays/${file.id}/${encodeURIComponent(m)}/${ep}`); }
     catch (e) { $("banner").textContent = e.message; $("banner").className = "status bad"; continue; }
     const canvas = NM.el("canvas", { class: "top" });
-    const info = NM.el("table", { class: "hud" });
+    const info = NM.el("div", { class: "grid-hud" });
     const box = NM.el("div", { class: "panel" }, NM.el("b", {}, `${m} · episode ${ep} (${r.setting})`), NM.el("br"), canvas, info);
     views.append(box);
     const v = new NM.TopView(canvas);
     v.setScene(r.scene);
+    views.classList.toggle("turned", v.turned);
     const tl = NM.el("canvas", { class: "timeline", width: 800, height: 12, title: `${m}: mode in force` });
     $("timelines").append(NM.el("div", {}, NM.el("label", {}, `${m}: `), ...r.modes.map((name, i) => NM.el("span", { class: "mode-chip", style: `background:${NM.MODE_COLOURS[i % 5]}` }, name))), tl);
     drawTimeline(tl, r);
@@ -106,7 +107,7 @@ function seek(k) {
       ...p.r.components.map((c, i) => [c, f.observation[i].toFixed(3)]),
     ];
     p.info.innerHTML = "";
-    for (const [a, b] of rows) p.info.append(NM.el("tr", {}, NM.el("td", {}, a), NM.el("td", {}, String(b))));
+    for (const [a, b] of rows) p.info.append(NM.el("div", {}, NM.el("span", { class: "k" }, a), String(b)));
   }
 }
 

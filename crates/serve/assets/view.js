@@ -25,7 +25,8 @@ NM.fillShape = function (ctx, s) {
 };
 
 // A top view on `canvas`: the still scene is drawn once to an offscreen canvas, then each
-// frame is that picture plus the movers.
+// frame is that picture plus the movers. A world much taller than wide (Merge's road) is
+// turned a quarter to the right so that it fits a screen: up in the world points right.
 NM.TopView = class {
   constructor(canvas) {
     this.canvas = canvas;
@@ -34,21 +35,32 @@ NM.TopView = class {
   }
   setScene(scene) {
     this.scene = scene;
-    this.canvas.width = scene.width;
-    this.canvas.height = scene.height;
+    this.turned = scene.height > 1.6 * scene.width;
+    this.canvas.width = this.turned ? scene.height : scene.width;
+    this.canvas.height = this.turned ? scene.width : scene.height;
+    this.canvas.classList.toggle("turned", this.turned);
     const off = document.createElement("canvas");
-    off.width = scene.width;
-    off.height = scene.height;
+    off.width = this.canvas.width;
+    off.height = this.canvas.height;
     const c = off.getContext("2d");
+    this.orient(c);
     c.fillStyle = scene.background;
     c.fillRect(0, 0, scene.width, scene.height);
     for (const s of scene.items) NM.fillShape(c, s);
     this.still = off;
   }
+  // Scene pixels (x right, y down) to canvas pixels: as they are, or turned so that the
+  // scene's top is the canvas's right.
+  orient(ctx) {
+    if (this.turned) ctx.setTransform(0, 1, -1, 0, this.scene.height, 0);
+    else ctx.setTransform(1, 0, 0, 1, 0, 0);
+  }
   draw(movers, marks) {
     if (!this.still) return;
     const ctx = this.ctx;
+    ctx.setTransform(1, 0, 0, 1, 0, 0);
     ctx.drawImage(this.still, 0, 0);
+    this.orient(ctx);
     for (const s of movers) NM.fillShape(ctx, s);
     if (marks && marks.collisionAt) {
       const [x, y] = marks.collisionAt;
@@ -59,8 +71,9 @@ NM.TopView = class {
       ctx.moveTo(x + 10, y - 10); ctx.lineTo(x - 10, y + 10);
       ctx.stroke();
     }
+    ctx.setTransform(1, 0, 0, 1, 0, 0);
   }
-  // The pixel of a world point (metres).
+  // The scene pixel of a world point (metres).
   px(x, y) {
     return [x * this.scene.ppm, this.scene.height - y * this.scene.ppm];
   }

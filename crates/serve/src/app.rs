@@ -185,7 +185,13 @@ impl Server {
         self,
         shutdown: impl std::future::Future<Output = ()> + Send + 'static,
     ) -> std::io::Result<()> {
-        axum::serve(self.listener, router(self.state))
+        use axum::serve::ListenerExt;
+        // No Nagle: a frame is a JSON message then camera images, and the page answers only
+        // after the last; with Nagle and delayed acknowledgements that waits 40 ms a frame.
+        let listener = self.listener.tap_io(|tcp| {
+            let _ = tcp.set_nodelay(true);
+        });
+        axum::serve(listener, router(self.state))
             .with_graceful_shutdown(shutdown)
             .await
     }

@@ -278,3 +278,75 @@ pub fn find_recording<'a>(
             ))
         })
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nearmiss_hreil::evaluation::{self, EvalConfig, Models};
+
+    fn recorded(name: &str) -> RecordingSet {
+        let s = Arc::new(Scenario::builtin(name).unwrap().unwrap());
+        let models = Models::default();
+        let names = vec![
+            "aggressive".to_string(),
+            "timid".to_string(),
+            "random".to_string(),
+        ];
+        let methods = evaluation::methods(&s, &models, &names).unwrap();
+        let cfg = EvalConfig {
+            episodes: 6,
+            seed: 21,
+            setting: SettingChoice::Mixed,
+            decision_steps: None,
+            record: 6,
+            greedy: false,
+        };
+        let results = evaluation::evaluate(&s, &models, &methods, &cfg).unwrap();
+        let r = Recordings::of(&s, cfg.seed, cfg.setting, &results);
+        // Through JSON, as the file is read.
+        let r: Recordings = serde_json::from_slice(&serde_json::to_vec(&r).unwrap()).unwrap();
+        let scenario = Arc::new(Scenario::from_source(&r.source, &r.origin).unwrap());
+        RecordingSet {
+            label: name.into(),
+            recordings: r,
+            scenario,
+        }
+    }
+
+    /// Re-simulating the recorded actions gives the recorded episode: the same path (checked at
+    /// every step), the same length and the same ending.
+    #[test]
+    fn a_replay_is_the_recorded_episode() {
+        for name in ["merge", "cross-traffic", "unprotected-turn"] {
+            let set = recorded(name);
+            for (method, recs) in &set.recordings.methods {
+                for rec in recs {
+                    let r = replay(&set, method, rec);
+                    assert_eq!(
+                        r.diverged_at, None,
+                        "{name} {method} episode {}",
+                        rec.summary.episode
+                    );
+                    assert_eq!(r.frames.len(), rec.steps.len() + 1);
+                    assert_eq!(r.collision_step.is_some(), rec.summary.collision);
+                    assert!(r.frames.last().unwrap().done);
+                    let modes: Vec<Option<usize>> = r.frames[1..].iter().map(|f| f.mode).collect();
+                    let recorded: Vec<Option<usize>> =
+                        rec.steps.iter().map(|s| Some(s.mode)).collect();
+                    assert_eq!(modes, recorded);
+                }
+            }
+        }
+    }
+
+    /// A recording whose actions were changed is flagged where it departs, not shown as if it
+    /// were the episode.
+    #[test]
+    fn a_tampered_recording_is_flagged_where_it_diverges() {
+        let set = recorded("halting-car");
+        let mut rec = set.recordings.methods["aggressive"][0].clone();
+        rec.steps[3].accel -= 1.0;
+        let r = replay(&set, "aggressive", &rec);
+        assert_eq!(r.diverged_at, Some(4));
+    }
+}

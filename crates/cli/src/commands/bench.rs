@@ -28,6 +28,58 @@ pub enum Bench {
     /// Camera observations: Cross Traffic's front detection camera (render, detect, draw),
     /// Merge's three RGB cameras, and env steps with and without cameras.
     Camera(crate::commands::bench_camera::CameraArgs),
+    /// The web app on loopback: the drive page's step round trip (Merge, and merge-camera with
+    /// three RGB cameras) and the survey under N participants at once.
+    Serve(ServeArgs),
+}
+
+/// Flags of `nearmiss bench serve`.
+#[derive(clap::Args)]
+pub struct ServeArgs {
+    /// Drive-loop steps per scenario.
+    #[arg(long, default_value_t = 2000)]
+    drive_steps: usize,
+    /// Survey participants at once.
+    #[arg(long, default_value_t = 200)]
+    participants: usize,
+    /// Seconds between one participant's answers (people take tens of seconds per clip).
+    #[arg(long, default_value_t = 1.0)]
+    think: f64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+fn bench_serve(args: ServeArgs) -> Result<()> {
+    if !(args.think.is_finite() && (0.0..=60.0).contains(&args.think)) {
+        crate::user_bail!("--think must be between 0 and 60 seconds");
+    }
+    let config = nearmiss_serve::bench::BenchConfig {
+        drive_steps: args.drive_steps.max(1),
+        participants: args.participants.clamp(1, 10_000),
+        think: std::time::Duration::from_secs_f64(args.think),
+    };
+    let work = std::env::temp_dir().join(format!("nearmiss-bench-serve-{}", std::process::id()));
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .enable_all()
+        .build()?;
+    let r = runtime.block_on(nearmiss_serve::bench::run(&config, &work))?;
+    if args.json {
+        println!("{}", serde_json::to_string(&r)?);
+        return Ok(());
+    }
+    for d in &r.drive {
+        println!(
+            "drive {} ({} cameras): round trip p50 {:.2} ms, p99 {:.2} ms; server step p50 {:.3} ms, p99 {:.3} ms; {:.0} frames/s",
+            d.scenario, d.cameras, d.round_trip.p50_ms, d.round_trip.p99_ms, d.server_step.p50_ms, d.server_step.p99_ms, d.frames_per_second
+        );
+    }
+    let s = &r.survey;
+    println!(
+        "survey: {} participants × {} items, {} requests, {} errors in {:.1} s; all p50 {:.2} ms, p99 {:.2} ms; answers p50 {:.2} ms, p99 {:.2} ms",
+        s.participants, s.items, s.requests, s.errors, s.seconds, s.all.p50_ms, s.all.p99_ms, s.answers.p50_ms, s.answers.p99_ms
+    );
+    Ok(())
 }
 
 /// Flags of `nearmiss bench ppo`.
@@ -96,6 +148,7 @@ pub fn run(bench: Bench) -> Result<()> {
         Bench::Env(args) => env(args),
         Bench::Learn(args) => learn(args),
         Bench::Ppo(args) => ppo(args),
+        Bench::Serve(a) => bench_serve(a),
         Bench::Camera(args) => crate::commands::bench_camera::run(args),
     }
 }
