@@ -44,3 +44,13 @@ time "${pip[@]}" install --quiet -r python/requirements-test.txt
 time "${pip[@]}" install --quiet --force-reinstall --no-deps ./python
 NEARMISS_BIN=target/release/nearmiss "$venv/bin/pytest" -q python/tests
 "$venv/bin/python" python/bench.py --seconds 0.2 >/dev/null  # the benchmark script runs
+
+echo "== nearmiss serve in a real browser (Debian chromium + chromium-driver, WebDriver)"
+if ! command -v chromium >/dev/null 2>&1 || ! command -v chromedriver >/dev/null 2>&1; then
+    as_root=()
+    [ "$(id -u)" -eq 0 ] || as_root=(sudo)
+    "${as_root[@]}" apt-get update -qq
+    DEBIAN_FRONTEND=noninteractive "${as_root[@]}" apt-get install -y -qq chromium chromium-driver >/dev/null
+fi
+"${pip[@]}" install --quiet -r tests/browser/requirements.txt
+NEARMISS_BIN=target/release/nearmiss "$venv/bin/pytest" -q tests/browser

@@ -172,6 +172,15 @@ def test_drive_records_human_demonstrations_that_train(work, server, browser):
                    "--epochs", "2", "--samples-per-epoch", "2000", "--quiet", cwd=work)
     assert (work / "human-coil" / "model.safetensors").exists(), out
     nearmiss("run", "--scenario", "merge", "--policy", "mode:human-coil:aggressive", "--episodes", "5", cwd=work)
+    # A study whose Merge modes are these people's: no expert demonstrations are collected.
+    nearmiss("reproduce", "--quick", "--scenarios", "merge", "--human-demonstrations", "merge=human",
+             "--timesteps", "2048", "--eval-episodes", "20", "--out", "study", "--quiet", cwd=work)
+    cfg = json.loads((work / "study" / "config.json").read_text())
+    given = cfg["human_demonstrations"]["merge"]
+    assert sorted(given) == ["aggressive", "timid"] and not cfg["noise_injection"]
+    assert given["aggressive"][0]["sha256"] == side["data"]["sha256"]
+    assert not list((work / "study" / "merge" / "data").glob("*.parquet")), "nothing collected"
+    assert (work / "study" / "merge" / "models" / "coil" / "model.json").exists()
 
 
 def test_replay_plays_pauses_and_scrubs(server, browser):

@@ -67,6 +67,10 @@ pub struct StudyConfig {
     /// return over its last updates is kept.
     #[serde(default = "one")]
     pub switcher_restarts: u32,
+    /// Human demonstrations used instead of the experts', per scenario and mode (`reproduce
+    /// --human-demonstrations`); such a scenario has no noise injection and no DAgger.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub human_demonstrations: BTreeMap<String, BTreeMap<String, Vec<crate::human::GivenFile>>>,
     /// The seeds every purpose uses, per scenario (derived from `seed`; written out so that
     /// a run's configuration says exactly which episodes it trained and evaluated on).
     #[serde(default)]
@@ -208,6 +212,7 @@ impl StudyConfig {
             noise_injection: BTreeMap::from([("merge".to_string(), 0.02)]),
             switcher_timesteps: BTreeMap::from([("merge".to_string(), 1_000_000)]),
             switcher_restarts: 3,
+            human_demonstrations: BTreeMap::new(),
             seeds: BTreeMap::new(),
         }
     }

@@ -9,6 +9,7 @@
 pub mod claims;
 pub mod config;
 pub mod figures;
+pub mod human;
 pub mod imitation;
 pub mod many;
 pub mod modes;

@@ -383,26 +383,17 @@ impl ScenarioRun<'_> {
         })
     }
 
-    fn run(&mut self) -> Result<ScenarioOutcome, StudyError> {
-        let s = Arc::clone(self.scenario);
-        let data = self.dir.join("data");
-        let (coil, il, hreil) = run_paths(&self.dir);
-        std::fs::create_dir_all(&data).map_err(io(&data))?;
-        let modes: Vec<String> = s.spec.mode_names().into_iter().map(String::from).collect();
-        let files: Vec<PathBuf> = modes
-            .iter()
-            .map(|m| data.join(format!("{m}.parquet")))
-            .collect();
-        let noise = self.config.injected_noise(s.name());
-        let noisy_files: Vec<PathBuf> = match noise {
-            Some(_) => modes
-                .iter()
-                .map(|m| data.join(format!("noisy-{m}.parquet")))
-                .collect(),
-            None => Vec::new(),
-        };
-        let last_file = noisy_files.last().or(files.last()).cloned();
-        self.stage(Stage::Collect, last_file.as_deref(), |me| {
+    /// Collects every mode's expert demonstrations (and noise-injected ones).
+    fn collect_stage(
+        &mut self,
+        s: &Arc<Scenario>,
+        files: &[PathBuf],
+        noisy_files: &[PathBuf],
+        noise: Option<f64>,
+        modes: &[String],
+        last_file: Option<&Path>,
+    ) -> Result<(), StudyError> {
+        self.stage(Stage::Collect, last_file, |me| {
             let n = me.config.demonstrations(s.name());
             let k = (files.len() + noisy_files.len()) as f64;
             for (i, f) in files.iter().enumerate() {
@@ -410,7 +401,7 @@ impl ScenarioRun<'_> {
                     .config
                     .seed_of(Purpose::Demonstrations, s.name(), i as u64);
                 let cfg = CollectConfig::new(i, seed, n);
-                collect(&s, &cfg, None, f, &|_| {})?;
+                collect(s, &cfg, None, f, &|_| {})?;
                 (me.on_event)(StudyEvent::Progress(
                     (i + 1) as f64 / k,
                     format!("{} × {n} episodes", i + 1),
@@ -431,14 +422,56 @@ impl ScenarioRun<'_> {
                     .config
                     .seed_of(Purpose::NoisyDemonstrations, s.name(), i as u64);
                 let cfg = CollectConfig::new(i, seed, n);
-                collect(&s, &cfg, Some(&driver), f, &|_| {})?;
+                collect(s, &cfg, Some(&driver), f, &|_| {})?;
                 (me.on_event)(StudyEvent::Progress(
                     (files.len() + i + 1) as f64 / k,
                     format!("{} × {n} noise-injected episodes", i + 1),
                 ));
             }
             Ok(())
-        })?;
+        })
+    }
+
+    fn run(&mut self) -> Result<ScenarioOutcome, StudyError> {
+        let s = Arc::clone(self.scenario);
+        let data = self.dir.join("data");
+        let (coil, il, hreil) = run_paths(&self.dir);
+        std::fs::create_dir_all(&data).map_err(io(&data))?;
+        let modes: Vec<String> = s.spec.mode_names().into_iter().map(String::from).collect();
+        let human = self.config.human_demonstrations.get(s.name()).cloned();
+        let files: Vec<PathBuf> = match &human {
+            // People's demonstrations, every mode's files in mode order.
+            Some(h) => modes
+                .iter()
+                .flat_map(|m| h.get(m).into_iter().flatten().map(|f| f.path.clone()))
+                .collect(),
+            None => modes
+                .iter()
+                .map(|m| data.join(format!("{m}.parquet")))
+                .collect(),
+        };
+        let noise = self.config.injected_noise(s.name());
+        let noisy_files: Vec<PathBuf> = match noise {
+            Some(_) => modes
+                .iter()
+                .map(|m| data.join(format!("noisy-{m}.parquet")))
+                .collect(),
+            None => Vec::new(),
+        };
+        let last_file = noisy_files.last().or(files.last()).cloned();
+        if let Some(h) = &human {
+            // Nothing to collect: the given files are checked to be the recorded ones.
+            self.stage(Stage::Collect, None, |_| crate::human::check_given(h))?;
+        } else {
+            self.collect_stage(
+                &s,
+                &files,
+                &noisy_files,
+                noise,
+                &modes,
+                last_file.as_deref(),
+            )?;
+        }
         // The CoIL network learns from both sets; the plain IL baseline stays the paper's.
         let coil_files: Vec<PathBuf> = files.iter().chain(&noisy_files).cloned().collect();
         let rounds = self.config.rounds(s.name());

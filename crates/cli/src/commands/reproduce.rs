@@ -1,5 +1,6 @@
 //! `nearmiss reproduce`: the paper's whole study in one command.
 
+use crate::commands::run::load_scenario;
 use crate::user_bail;
 use anyhow::Result;
 use nearmiss_study::claims::Verdict;
@@ -45,6 +46,11 @@ pub struct Args {
     /// Override the preset's evaluation episodes per method.
     #[arg(long, value_parser = crate::bounds::episodes)]
     eval_episodes: Option<u64>,
+    /// Train SCENARIO's modes on the demonstrations in DIR (or DIR/SCENARIO) instead of its
+    /// experts': the files people drove on `nearmiss serve`'s drive page, every mode's
+    /// `MODE-PERSON.parquet` (repeatable). Such a scenario gets no noise injection or DAgger.
+    #[arg(long, value_name = "SCENARIO=DIR")]
+    human_demonstrations: Vec<String>,
     /// No progress display.
     #[arg(long)]
     quiet: bool,
@@ -73,6 +79,21 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(n) = args.eval_episodes {
         config.eval_episodes = n;
+    }
+    for given in &args.human_demonstrations {
+        let Some((name, dir)) = given.split_once('=') else {
+            user_bail!("--human-demonstrations {given:?}: expected SCENARIO=DIR, e.g. merge=human-demonstrations");
+        };
+        if !config.scenarios.iter().any(|s| s == name) {
+            user_bail!(
+                "--human-demonstrations {name}: the study does not run {name} (--scenarios)"
+            );
+        }
+        let scenario = load_scenario(name)?;
+        let files = nearmiss_study::human::human_files(&scenario, std::path::Path::new(dir))?;
+        config.noise_injection.remove(name);
+        config.dagger_rounds.remove(name);
+        config.human_demonstrations.insert(name.to_string(), files);
     }
     if config.demonstrations_per_mode < 64
         || config.switcher.ppo.total_timesteps == 0
