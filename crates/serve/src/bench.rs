@@ -84,7 +84,8 @@ pub struct DriveResult {
     pub round_trip: Latency,
     /// The server's step and frame building per frame.
     pub server_step: Latency,
-    /// Frames per second at one page, as fast as replies come.
+    /// Frames per second at one page, as fast as replies come, episode starts and the saves
+    /// of finished episodes included (a save rebuilds the file from all episodes so far).
     pub frames_per_second: f64,
 }
 

@@ -152,7 +152,8 @@ impl Session {
                     "type": "episode",
                     "mode": mode,
                     "episode": episode,
-                    "seed": seed,
+                    // As text: a u64 does not survive a JavaScript number.
+                    "seed": seed.to_string(),
                     "setting": env.setting().as_str(),
                     "scene": scene,
                     "frame": frame,

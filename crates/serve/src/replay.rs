@@ -194,8 +194,8 @@ pub struct Listing {
     pub label: String,
     /// The scenario.
     pub scenario: String,
-    /// The episodes' seed.
-    pub seed: u64,
+    /// The episodes' seed, as text (a u64 does not survive a JavaScript number).
+    pub seed: String,
     /// Methods with recordings.
     pub methods: Vec<String>,
     /// The recorded episodes: index, setting, and per method (in `methods` order) whether it
@@ -253,7 +253,7 @@ pub fn listing(id: usize, set: &RecordingSet) -> Listing {
         id,
         label: set.label.clone(),
         scenario: r.scenario.clone(),
-        seed: r.seed,
+        seed: r.seed.to_string(),
         methods,
         episodes,
     }
