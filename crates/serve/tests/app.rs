@@ -62,10 +62,37 @@ fn survey_dir(dir: &Path) -> PathBuf {
     out
 }
 
-async fn start(config: Config) -> (String, Server) {
+/// A server running in the background.
+struct Running {
+    url: String,
+    addr: std::net::SocketAddr,
+    token: Option<String>,
+    stop: tokio::sync::oneshot::Sender<()>,
+    task: tokio::task::JoinHandle<std::io::Result<()>>,
+}
+
+async fn start(config: Config) -> Running {
     let server = Server::bind(&config).await.unwrap();
-    let url = format!("http://127.0.0.1:{}/", server.local_addr().port());
-    (url, server)
+    let addr = server.local_addr();
+    let token = server.state().admin_token().map(String::from);
+    let (stop, rx) = tokio::sync::oneshot::channel::<()>();
+    let task = tokio::spawn(server.run(async {
+        let _ = rx.await;
+    }));
+    Running {
+        url: format!("http://127.0.0.1:{}/", addr.port()),
+        addr,
+        token,
+        stop,
+        task,
+    }
+}
+
+impl Running {
+    async fn stop(self) {
+        let _ = self.stop.send(());
+        self.task.await.unwrap().unwrap();
+    }
 }
 
 async fn call(
@@ -106,16 +133,10 @@ fn config(dir: &Path, public: bool, surveys: Vec<PathBuf>) -> Config {
 async fn the_server_checks_what_it_is_sent() {
     let dir = tmp("rules");
     let survey = survey_dir(&dir);
-    let (url, server) = start(config(&dir, false, vec![survey])).await;
-    assert!(
-        server.local_addr().ip().is_loopback(),
-        "loopback unless --public"
-    );
-    assert!(server.state().admin_token().is_none());
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(server.run(async {
-        let _ = rx.await;
-    }));
+    let server = start(config(&dir, false, vec![survey])).await;
+    let url = server.url.clone();
+    assert!(server.addr.ip().is_loopback(), "loopback unless --public");
+    assert!(server.token.is_none());
     let c: HttpClient = Client::builder(TokioExecutor::new()).build_http();
 
     // Only embedded assets; nothing from the file system.
@@ -213,8 +234,7 @@ async fn the_server_checks_what_it_is_sent() {
         call(&c, "GET", &format!("{api}/results"), None).await.0,
         StatusCode::OK
     );
-    let _ = tx.send(());
-    task.await.unwrap().unwrap();
+    server.stop().await;
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -222,14 +242,11 @@ async fn the_server_checks_what_it_is_sent() {
 async fn public_results_need_the_admin_token() {
     let dir = tmp("public");
     let survey = survey_dir(&dir);
-    let (url, server) = start(config(&dir, true, vec![survey])).await;
-    assert!(server.local_addr().ip().is_unspecified(), "every interface");
-    let token = server.state().admin_token().unwrap().to_string();
+    let server = start(config(&dir, true, vec![survey])).await;
+    let url = server.url.clone();
+    assert!(server.addr.ip().is_unspecified(), "every interface");
+    let token = server.token.clone().unwrap();
     assert_eq!(token.len(), 32);
-    let (tx, rx) = tokio::sync::oneshot::channel::<()>();
-    let task = tokio::spawn(server.run(async {
-        let _ = rx.await;
-    }));
     let c: HttpClient = Client::builder(TokioExecutor::new()).build_http();
     let api = format!("{url}api/surveys/t");
     for path in ["results", "export.csv"] {
@@ -255,7 +272,6 @@ async fn public_results_need_the_admin_token() {
     )
     .await;
     assert_eq!(st, StatusCode::OK);
-    let _ = tx.send(());
-    task.await.unwrap().unwrap();
+    server.stop().await;
     let _ = std::fs::remove_dir_all(dir);
 }
