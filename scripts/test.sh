@@ -43,6 +43,10 @@ pip=("$venv/bin/python" -m pip --disable-pip-version-check)
 time "${pip[@]}" install --quiet -r python/requirements-test.txt
 time "${pip[@]}" install --quiet --force-reinstall --no-deps ./python
 NEARMISS_BIN=target/release/nearmiss "$venv/bin/pytest" -q python/tests
+# The type stubs of the extension (python/nearmiss/_nearmiss.pyi) against the built module, and
+# the pure-Python package against them (run outside python/ so the installed package is imported).
+(cd /tmp && "$venv/bin/python" -m mypy.stubtest nearmiss._nearmiss)
+"$venv/bin/python" -m mypy --check-untyped-defs --warn-unused-ignores python/nearmiss
 "$venv/bin/python" python/bench.py --seconds 0.2 >/dev/null  # the benchmark script runs
 
 echo "== nearmiss serve in a real browser (Debian chromium + chromium-driver, WebDriver)"

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import threading
+from collections.abc import Sequence
 from typing import Any, Union
 
 import numpy as np
@@ -230,7 +231,7 @@ def image_space(kind: str, shape: tuple[int, int, int], dtype: str) -> spaces.Bo
     return spaces.Box(low=0, high=255, shape=tuple(shape), dtype=np.uint8)
 
 
-def ordered_dict_space(items: list[tuple[str, spaces.Space]]) -> spaces.Dict:
+def ordered_dict_space(items: Sequence[tuple[str, spaces.Space]]) -> spaces.Dict:
     """A ``Dict`` space with its keys in the given order (Gymnasium sorts a mapping's keys
     unless told not to; a sequence of pairs keeps its order)."""
     try:
@@ -247,10 +248,9 @@ def observation_space(scenario: _nearmiss.Scenario) -> spaces.Box | spaces.Dict:
     cameras = scenario.cameras
     if not cameras:
         return state
-    return ordered_dict_space(
-        [("state", state)]
-        + [(name, image_space(kind, shape, dtype)) for name, kind, shape, dtype in cameras]
-    )
+    items: list[tuple[str, spaces.Space]] = [("state", state)]
+    items += [(name, image_space(kind, shape, dtype)) for name, kind, shape, dtype in cameras]
+    return ordered_dict_space(items)
 
 
 def batch_observation_space(single: spaces.Space, n: int) -> spaces.Space:

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Iterator, Union
+from typing import Any, Iterator, Union, cast
 
 import numpy as np
 
@@ -176,7 +176,7 @@ def _point(p: object, name: str) -> Point:
     if isinstance(p, Point):
         return p
     try:
-        x, y = p  # type: ignore[misc]
+        x, y = cast(Any, p)
         return Point(x, y)
     except (TypeError, ValueError):
         raise TypeError(f"{name} must be a Point (or an (x, y) pair), got {p!r}") from None
@@ -479,7 +479,8 @@ class Truck(Entity):
     def __init__(
         self, center: Point, heading: float, size: Point = Point(10.0, 3.0), color: str = "truck"
     ) -> None:
-        self._build("truck", center, heading, *_point(size, "size"), color=color)
+        s = _point(size, "size")
+        self._build("truck", center, heading, s.x, s.y, color=color)
 
 
 class Pedestrian(Entity):
@@ -493,7 +494,8 @@ class RectangleBuilding(Entity):
     """A static rectangle (CARLO's ``agents.RectangleBuilding``)."""
 
     def __init__(self, center: Point, size: Point, color: str = "gray26") -> None:
-        self._build("rectangle-building", center, 0.0, *_point(size, "size"), color=color)
+        s = _point(size, "size")
+        self._build("rectangle-building", center, 0.0, s.x, s.y, color=color)
 
 
 class CircleBuilding(Entity):
@@ -519,7 +521,8 @@ class Painting(Entity):
     def __init__(
         self, center: Point, size: Point, color: str = "gray26", heading: float = 0.0
     ) -> None:
-        self._build("painting", center, heading, *_point(size, "size"), color=color)
+        s = _point(size, "size")
+        self._build("painting", center, heading, s.x, s.y, color=color)
 
 
 class World(_common.NotCopyable):
@@ -611,7 +614,10 @@ class World(_common.NotCopyable):
             a is agent for a in self.static_agents
         ):
             raise ValueError(f"{agent!r} is not in this world")
-        return agent._index
+        index = agent._index
+        if index is None:  # in the lists but not attached: World.add was bypassed
+            raise ValueError(f"{agent!r} is not in this world")
+        return index
 
     def collision_exists(self, agent: Entity | None = None) -> bool:
         """With an agent: whether it collides with anything; without: whether any movable
