@@ -49,6 +49,9 @@ NEARMISS_BIN=target/release/nearmiss "$venv/bin/pytest" -q python/tests
 "$venv/bin/python" -m mypy --check-untyped-defs --warn-unused-ignores python/nearmiss
 "$venv/bin/python" python/bench.py --seconds 0.2 >/dev/null  # the benchmark script runs
 
+echo "== Python wheel: one abi3 wheel, installed into a fresh venv without a Rust toolchain"
+NEARMISS_PYTHON="$venv/bin/python" bash python/check_wheel.sh
+
 echo "== nearmiss serve in a real browser (Debian chromium + chromium-driver, WebDriver)"
 if ! command -v chromium >/dev/null 2>&1 || ! command -v chromedriver >/dev/null 2>&1; then
     as_root=()
