@@ -28,7 +28,9 @@ vectorization_mode="vector_entry_point")`` steps all copies in Rust threads.
 Keyword arguments (``setting``, ``low_level``, ``decision_steps``, ``render_mode``,
 ``render_ppm``, ``num_threads``) pass through ``gymnasium.make``/``make_vec``.
 
-``nearmiss.sim`` is a CARLO-compatible simulator API.
+``nearmiss.sim`` is a CARLO-compatible simulator API. :func:`load_run` loads a trained run
+directory (its policies as functions of observations) and :func:`evaluate` compares the methods
+on the same episodes, as ``nearmiss eval`` does.
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from . import _nearmiss
 from ._common import ConcurrentUseError, load_scenario
 from ._nearmiss import InternalError, ResetNeeded, Scenario
 from .env import HighLevelEnv, LowLevelEnv
+from .run import Policy, Run, evaluate, load_run
 from .vector import HighLevelVectorEnv, LowLevelVectorEnv
 
 __version__: str = _nearmiss.__version__
@@ -69,6 +72,10 @@ __all__ = [
     "INFO_KEYS",
     "env_id",
     "load_scenario",
+    "load_run",
+    "evaluate",
+    "Run",
+    "Policy",
 ]
 
 

@@ -5,6 +5,7 @@ compares every name, signature and property here with the built module.
 """
 
 import os
+import pathlib
 from typing import Any, final
 
 from typing_extensions import Self, disjoint_base
@@ -28,6 +29,7 @@ __all__ = [
     "HighLevelVecCore",
     "SimEntity",
     "SimWorld",
+    "RunCore",
 ]
 
 __version__: str
@@ -257,3 +259,34 @@ class SimWorld:
     def _gif_finish(self) -> bytes: ...
     def __len__(self) -> int: ...
 
+
+@final
+class RunCore:
+    def __new__(
+        cls,
+        scenario: Scenario,
+        run: str | os.PathLike[str] | None = None,
+        experts: bool = False,
+    ) -> RunCore: ...
+    @property
+    def scenario(self) -> Scenario: ...
+    @property
+    def dir(self) -> pathlib.Path | None: ...
+    @property
+    def loaded(self) -> tuple[bool, bool, bool]: ...
+    @property
+    def hreil_decision_steps(self) -> int | None: ...
+    @property
+    def default_seed(self) -> int: ...
+    def training_purpose_of(self, seed: int) -> str | None: ...
+    def act(self, policy: str, obs: _F32) -> _F32: ...
+    def hreil_modes(self, obs: _F32) -> tuple[list[int], _F32]: ...
+    def evaluate(
+        self,
+        methods: list[str],
+        episodes: int,
+        seed: int,
+        setting: str = "mixed",
+        greedy: bool = False,
+        decision_steps: int | None = None,
+    ) -> list[tuple[str, str, dict[str, list[Any]]]]: ...

@@ -23,7 +23,7 @@ use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, MutexGuard};
 
-fn hl_error(e: HighLevelError) -> PyErr {
+pub(crate) fn hl_error(e: HighLevelError) -> PyErr {
     match e {
         // The low-level action came from the mode's own policy (an expert or a learned
         // branch), not from the caller, whose action is a mode index: not a ValueError.

@@ -7,7 +7,9 @@
 //!   copies stepped in Rust across threads;
 //! - [`high_level::HighLevelCore`], [`high_level::HighLevelVecCore`]: the mode-switching
 //!   environment P_h (each step runs one mode for `decision_steps` low-level steps);
-//! - [`sim`]: the simulator behind `nearmiss.sim`, CARLO's API.
+//! - [`sim`]: the simulator behind `nearmiss.sim`, CARLO's API;
+//! - [`run::RunCore`]: a run directory's trained models, their policies and the evaluation of
+//!   the methods (`nearmiss.load_run`, `nearmiss.evaluate`).
 //!
 //! Observations ([`obs`]) are the state vector (float32), or for a scenario with cameras a dict
 //! `{"state": …, "<camera>": (H, W, C) image, …}`; the vector cores write their batches of
@@ -20,6 +22,7 @@ mod convert;
 mod env;
 mod high_level;
 mod obs;
+mod run;
 mod scenario;
 mod sim;
 mod vec_env;
@@ -78,5 +81,6 @@ fn _nearmiss(m: &Bound<'_, PyModule>) -> PyResult<()> {
     vec_env::register(m)?;
     high_level::register(m)?;
     sim::register(m)?;
+    run::register(m)?;
     Ok(())
 }
