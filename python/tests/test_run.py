@@ -197,3 +197,24 @@ def test_errors_are_python_exceptions(tiny_run: pathlib.Path, tmp_path: pathlib.
         nearmiss.evaluate(run, methods=["timid"], episodes=0)
     with pytest.raises(ValueError, match="setting"):
         nearmiss.evaluate(run, methods=["timid"], episodes=1, setting="hard")
+
+
+def test_study_seeds(nearmiss_bin: str, tiny_run: pathlib.Path) -> None:
+    """The default seed is the study's `evaluation[0]`; its training streams are refused, as by
+    `nearmiss eval`, unless allowed."""
+    seeds = json.loads((tiny_run.parent / "config.json").read_text())["seeds"][SCENARIO]
+    run = nearmiss.load_run(tiny_run)
+    assert run.eval_seed == seeds["evaluation[0]"]
+    ppo = seeds["ppo[0]"]
+    with pytest.raises(ValueError, match="trained on those episodes"):
+        nearmiss.evaluate(run, methods=["timid"], episodes=2, seed=ppo)
+    refused = subprocess.run(
+        [nearmiss_bin, "eval", "--scenario", SCENARIO, "--run", str(tiny_run), "--methods",
+         "timid", "--episodes", "2", "--seed", str(ppo), "--json"],
+        capture_output=True, text=True,
+    )
+    assert refused.returncode == 2, refused.stderr
+    _, summary = nearmiss.evaluate(
+        run, methods=["timid"], episodes=2, seed=ppo, allow_training_episodes=True
+    )
+    assert summary["timid"]["episodes"] == 2
