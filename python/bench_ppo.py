@@ -1,11 +1,17 @@
 """H-ReIL's PPO (nearmiss train-hl) against stable-baselines3's PPO, measured in the same run.
 
-    NEARMISS_BIN=target/release/nearmiss python python/bench_ppo.py [--timesteps 20000] [--json]
+    NEARMISS_BIN=target/release/nearmiss python python/bench_ppo.py [--timesteps 40000] [--json]
 
-stable-baselines3's PPO trains on CartPole-v1 (its default hyperparameters, one torch thread,
-CPU) for ``--timesteps`` environment steps; then ``nearmiss bench ppo --json`` trains the H-ReIL
-switcher on Halting Car (over the experts, and over learned modes if ``--low-level DIR`` is
-given). Both count environment steps per second of training wall time (rollouts and learning).
+The comparison is on the same environment with the same hyper-parameters: stable-baselines3's
+PPO trains on ``nearmiss/HaltingCar-HighLevel-v0`` (the same high-level environment P_h^{t_s}
+over the rule-based experts, the scenario's t_s) with train-hl's settings — 16 environments,
+128 steps per rollout, 4 epochs of 4 minibatches (512 samples), separate 2×64 ReLU actor and
+critic, learning rate 2.5e-4, γ 0.99, λ 0.95, clip 0.2, entropy 0.01 — on one torch thread (CPU),
+its 16 environments in a DummyVecEnv (one process, as train-hl's are in one). Then ``nearmiss
+bench ppo --json`` trains the switcher on Halting Car (over the experts, and over learned modes if
+``--low-level DIR`` is given). Both count high-level environment steps per second of training
+wall time (rollouts and learning). SB3 on CartPole-v1 with its default hyper-parameters is
+shown beside it, labelled, as the reference the README used to quote.
 """
 
 from __future__ import annotations
@@ -14,7 +20,12 @@ import argparse
 import json
 import os
 import subprocess
+import sys
 import time
+
+# The installed package, not the source tree beside this script (which has no extension).
+_HERE = os.path.dirname(os.path.abspath(__file__))
+sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 
 
 def sb3_cartpole(timesteps: int) -> float:
@@ -24,6 +35,42 @@ def sb3_cartpole(timesteps: int) -> float:
 
     torch.set_num_threads(1)
     model = PPO("MlpPolicy", "CartPole-v1", device="cpu", seed=0, verbose=0)
+    model.learn(2048)  # warm-up (imports, first rollout)
+    t0 = time.perf_counter()
+    model.learn(timesteps, reset_num_timesteps=False)
+    return timesteps / (time.perf_counter() - t0)
+
+
+def sb3_same_env(timesteps: int) -> float:
+    """High-level steps per second of SB3's PPO on nearmiss/HaltingCar-HighLevel-v0 with
+    train-hl's hyper-parameters (see the module docstring), one torch thread."""
+    import gymnasium
+    import torch
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import nearmiss  # noqa: F401  (registers the environments)
+
+    torch.set_num_threads(1)
+    env = make_vec_env(lambda: gymnasium.make("nearmiss/HaltingCar-HighLevel-v0"), n_envs=16, seed=0)
+    model = PPO(
+        "MlpPolicy",
+        env,
+        n_steps=128,
+        batch_size=512,
+        n_epochs=4,
+        learning_rate=2.5e-4,
+        gamma=0.99,
+        gae_lambda=0.95,
+        clip_range=0.2,
+        ent_coef=0.01,
+        vf_coef=0.5,
+        max_grad_norm=0.5,
+        policy_kwargs=dict(net_arch=dict(pi=[64, 64], vf=[64, 64]), activation_fn=torch.nn.ReLU),
+        device="cpu",
+        seed=0,
+        verbose=0,
+    )
     model.learn(2048)  # warm-up (imports, first rollout)
     t0 = time.perf_counter()
     model.learn(timesteps, reset_num_timesteps=False)
@@ -41,30 +88,33 @@ def main() -> None:
     ap = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    ap.add_argument("--timesteps", type=int, default=20_000, help="SB3 training steps")
+    ap.add_argument("--timesteps", type=int, default=40_000, help="SB3 training steps")
     ap.add_argument("--low-level", help="a train-il model directory for the learned-modes run")
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = ap.parse_args()
     binary = os.environ.get("NEARMISS_BIN", "target/release/nearmiss")
-    sb3 = sb3_cartpole(args.timesteps)
+    sb3 = sb3_same_env(args.timesteps)
+    cartpole = sb3_cartpole(args.timesteps)
     runs = {"experts": nearmiss_ppo(binary, None)}
     if args.low_level:
         runs["learned"] = nearmiss_ppo(binary, args.low_level)
     result = {
-        "sb3_ppo_cartpole_steps_per_sec": round(sb3),
+        "sb3_ppo_same_env_steps_per_sec": round(sb3),
+        "sb3_ppo_cartpole_defaults_steps_per_sec": round(cartpole),
         "nearmiss": {
-            k: {"steps_per_sec": v["steps_per_sec"], "ratio_vs_sb3": v["steps_per_sec"] / sb3}
+            k: {"steps_per_sec": v["steps_per_sec"], "ratio_vs_sb3_same_env": v["steps_per_sec"] / sb3}
             for k, v in runs.items()
         },
     }
     if args.json:
         print(json.dumps(result, indent=2))
         return
-    print(f"stable-baselines3 PPO, CartPole-v1, 1 torch thread: {sb3:10.0f} steps/s")
+    print(f"stable-baselines3 PPO, HaltingCar-HighLevel-v0, train-hl's settings: {sb3:10.0f} steps/s")
+    print(f"  (stable-baselines3 PPO, CartPole-v1, its defaults:              {cartpole:10.0f} steps/s)")
     for k, v in result["nearmiss"].items():
         print(
-            f"nearmiss train-hl, Halting Car, {k:8}:          {v['steps_per_sec']:10.0f} "
-            f"steps/s ({v['ratio_vs_sb3']:.0f}×)"
+            f"nearmiss train-hl, Halting Car, over the {k:8}:                 {v['steps_per_sec']:10.0f} "
+            f"steps/s ({v['ratio_vs_sb3_same_env']:.1f}× SB3 on the same env)"
         )
 
 
