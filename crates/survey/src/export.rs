@@ -55,11 +55,16 @@ impl ExportError {
     }
 }
 
-/// Writes every answer as CSV (one row per answer, with a header): `participant, item, kind,
-/// method, episode, rating, answered_at`; `method` and `episode` are empty for attention
-/// checks and for items the survey does not have. Readable by `pandas.read_csv`; written
-/// atomically.
+/// Writes [`csv_text`] to `path` atomically.
 pub fn write_csv(path: &Path, survey: &Survey, answers: &[AnswerRow]) -> Result<(), ExportError> {
+    nearmiss_output::write(path, csv_text(survey, answers).as_bytes())?;
+    Ok(())
+}
+
+/// Every answer as CSV (one row per answer, with a header): `participant, item, kind, method,
+/// episode, rating, answered_at`; `method` and `episode` are empty for attention checks and for
+/// items the survey does not have. Readable by `pandas.read_csv`.
+pub fn csv_text(survey: &Survey, answers: &[AnswerRow]) -> String {
     let mut out = String::from("participant,item,kind,method,episode,rating,answered_at\n");
     for a in answers {
         let (method, episode) = match survey.item(&a.item) {
@@ -78,8 +83,7 @@ pub fn write_csv(path: &Path, survey: &Survey, answers: &[AnswerRow]) -> Result<
         out.push_str(&fields.join(","));
         out.push('\n');
     }
-    nearmiss_output::write(path, out.as_bytes())?;
-    Ok(())
+    out
 }
 
 /// A CSV field, quoted (RFC 4180) when it holds a comma, a quote or a line break.

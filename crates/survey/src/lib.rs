@@ -43,7 +43,7 @@ pub use analyze::{
 pub use design::{
     generate_secret, AttentionCheck, DesignError, Item, ItemKind, Scale, Survey, Trajectory, HREIL,
 };
-pub use export::{write_csv, write_figure, write_json, ExportError};
+pub use export::{csv_text, write_csv, write_figure, write_json, ExportError};
 pub use participant::{BadParticipantId, ItemId, ParticipantId};
 pub use stats::{MannWhitney, Summary, Testable, Welch};
 pub use store::{AnswerRow, ParticipantRow, Progress, Store, StoreError};

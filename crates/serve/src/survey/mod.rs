@@ -18,8 +18,7 @@ use axum::http::{header, StatusCode};
 use axum::response::{IntoResponse, Response};
 use axum::Json;
 use nearmiss_survey::{
-    analyze, Analysis, DesignError, ExportError, Item, ParticipantId, Progress, Store, StoreError,
-    Survey,
+    analyze, Analysis, DesignError, Item, ParticipantId, Progress, Store, StoreError, Survey,
 };
 use serde::Deserialize;
 use serde_json::{json, Value};
@@ -129,14 +128,6 @@ fn store(e: StoreError) -> ServeError {
         StoreError::UnknownParticipant(_) => ServeError::NotFound(e.to_string()),
         e if e.is_user_error() => ServeError::BadRequest(e.to_string()),
         e => ServeError::Internal(e.to_string()),
-    }
-}
-
-fn export(e: ExportError) -> ServeError {
-    if e.is_user_error() {
-        ServeError::BadRequest(e.to_string())
-    } else {
-        ServeError::Internal(e.to_string())
     }
 }
 
@@ -314,24 +305,7 @@ pub async fn export_csv(
     let set = survey_of(&st, &id)?;
     let csv = blocking(move || {
         let answers = set.store.answers().map_err(store)?;
-        // The CSV writer writes files atomically; a private temporary directory holds it.
-        let dir =
-            std::env::temp_dir().join(format!("nearmiss-export-{}", crate::app::random_token()));
-        std::fs::create_dir_all(&dir).map_err(|source| ServeError::Io {
-            path: dir.clone(),
-            source,
-        })?;
-        let path = dir.join("answers.csv");
-        let r = nearmiss_survey::write_csv(&path, &set.survey, &answers)
-            .map_err(export)
-            .and_then(|()| {
-                std::fs::read(&path).map_err(|source| ServeError::Io {
-                    path: path.clone(),
-                    source,
-                })
-            });
-        let _ = std::fs::remove_dir_all(&dir);
-        r
+        Ok(nearmiss_survey::csv_text(&set.survey, &answers))
     })
     .await?;
     Ok((
