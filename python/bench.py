@@ -118,31 +118,57 @@ def main() -> None:
         "low-level env, gymnasium.make (checker, order wrappers)",
         single(gymnasium.make(nearmiss.env_id(args.scenario)), acts),
     )
-    measure(
-        f"low-level vector env, {n} copies, make_vec",
-        vector(
+    # The vector env against the same copies and actions stepped in Rust alone, measured in
+    # turns (rounds of a fifth of --seconds each, medians reported), so that the machine's
+    # drift affects both sides alike; the ratio is the median of the rounds' ratios.
+    baseline = nearmiss._nearmiss._rust_vec_steps_per_second
+    stacked = np.stack(batches)
+    cpus = os.cpu_count()
+    sides = {
+        f"low-level vector env, {n} copies, make_vec ({cpus} threads)": vector(
             gymnasium.make_vec(
                 nearmiss.env_id(args.scenario), num_envs=n, vectorization_mode="vector_entry_point"
             ),
             batches,
         ),
-    )
-    measure(
-        f"low-level vector env, {n} copies, 1 thread",
-        vector(nearmiss.LowLevelVectorEnv(n, args.scenario, num_threads=1), batches),
-    )
-    baseline = nearmiss._nearmiss._rust_vec_steps_per_second
-    stacked = np.stack(batches)
-    for threads in (None, 1):
-        label = f"{os.cpu_count()} threads" if threads is None else "1 thread"
-        results.append(
-            (
-                f"  the same in Rust alone (no Python), {label}",
-                baseline(low.scenario, n, stacked, args.seconds, threads),
-            )
-        )
+        f"  the same in Rust alone (no Python), {cpus} threads": lambda budget: baseline(
+            low.scenario, n, stacked, budget, None
+        ),
+        f"low-level vector env, {n} copies, 1 thread": vector(
+            nearmiss.LowLevelVectorEnv(n, args.scenario, num_threads=1), batches
+        ),
+        "  the same in Rust alone (no Python), 1 thread": lambda budget: baseline(
+            low.scenario, n, stacked, budget, 1
+        ),
+    }
+    rounds: dict[str, list[float]] = {k: [] for k in sides}
+    budget = max(args.seconds / 5, 0.1)
+    for _ in range(5):
+        for name, run in sides.items():
+            if name.startswith("  the same in Rust"):
+                rounds[name].append(run(budget))  # already steps/s (timed in Rust)
+            else:
+                rounds[name].append(timed(run, budget))
+    names = list(sides)
+    for name in names:
+        results.append((name, float(np.median(rounds[name]))))
         if not args.json:
-            print(f"{results[-1][0]:<58} {results[-1][1]:>14,.0f}", flush=True)
+            print(f"{name:<58} {results[-1][1]:>14,.0f}", flush=True)
+    ratios = {
+        f"vector env / Rust alone, {cpus} threads": float(
+            np.median(np.array(rounds[names[0]]) / np.array(rounds[names[1]]))
+        ),
+        "vector env / Rust alone, 1 thread": float(
+            np.median(np.array(rounds[names[2]]) / np.array(rounds[names[3]]))
+        ),
+    }
+    if not args.json:
+        for k, v in ratios.items():
+            print(f"  {k:<56} {100 * v:>13.1f}%", flush=True)
+    measure(
+        f"low-level vector env, {n} copies, copy=True",
+        vector(nearmiss.LowLevelVectorEnv(n, args.scenario, copy=True), batches),
+    )
     measure(
         "high-level env (experts, t_s low-level steps per step)",
         single(nearmiss.HighLevelEnv(args.scenario), [0, 1, 1, 0, 1]),
@@ -171,6 +197,7 @@ def main() -> None:
                     "cpus": os.cpu_count(),
                     "python": platform.python_version(),
                     "steps_per_second": dict(results),
+                    "ratios": ratios,
                 },
                 indent=2,
             )

@@ -30,15 +30,18 @@ echo "== Python package (python/): venv, pip install ./python, pytest"
 # A virtual environment CI may keep between runs (NEARMISS_VENV overrides where); it is rebuilt
 # if it does not work. `pip install ./python` builds the extension with maturin in this
 # workspace's target/, reusing what `cargo test` compiled above.
-venv="${NEARMISS_VENV:-$HOME/.cache/nearmiss-venv}"
-if ! "$venv/bin/python" -c 'import sys; assert sys.version_info >= (3, 10)' 2>/dev/null; then
-    if [ -e "$venv" ] && [ ! -f "$venv/pyvenv.cfg" ]; then
-        echo "$venv exists and is not a virtual environment; set NEARMISS_VENV elsewhere" >&2
-        exit 1
+make_venv() {  # make_venv DIR VARIABLE: a working venv in DIR (rebuilt if it does not work)
+    if ! "$1/bin/python" -c 'import sys; assert sys.version_info >= (3, 10)' 2>/dev/null; then
+        if [ -e "$1" ] && [ ! -f "$1/pyvenv.cfg" ]; then
+            echo "$1 exists and is not a virtual environment; set $2 elsewhere" >&2
+            exit 1
+        fi
+        rm -rf "$1"
+        python3 -m venv "$1"
     fi
-    rm -rf "$venv"
-    python3 -m venv "$venv"
-fi
+}
+venv="${NEARMISS_VENV:-$HOME/.cache/nearmiss-venv}"
+make_venv "$venv" NEARMISS_VENV
 pip=("$venv/bin/python" -m pip --disable-pip-version-check)
 time "${pip[@]}" install --quiet -r python/requirements-test.txt
 time "${pip[@]}" install --quiet --force-reinstall --no-deps ./python
@@ -48,6 +51,19 @@ NEARMISS_BIN=target/release/nearmiss "$venv/bin/pytest" -q python/tests
 (cd /tmp && "$venv/bin/python" -m mypy.stubtest nearmiss._nearmiss)
 "$venv/bin/python" -m mypy --check-untyped-defs --warn-unused-ignores python/nearmiss
 "$venv/bin/python" python/bench.py --seconds 0.2 >/dev/null  # the benchmark script runs
+
+echo "== RLlib and Ray: a second venv with ray[rllib] and the gymnasium it pins (older than the first venv's)"
+rllib_venv="${NEARMISS_RLLIB_VENV:-$HOME/.cache/nearmiss-venv-rllib}"
+make_venv "$rllib_venv" NEARMISS_RLLIB_VENV
+rpip=("$rllib_venv/bin/python" -m pip --disable-pip-version-check)
+time "${rpip[@]}" install --quiet -r python/requirements-rllib.txt
+time "${rpip[@]}" install --quiet --force-reinstall --no-deps ./python
+gym_version='import gymnasium; print(gymnasium.__version__)'
+echo "gymnasium $("$rllib_venv/bin/python" -c "$gym_version") here, $("$venv/bin/python" -c "$gym_version") in the main venv"
+# The RLlib example and the Ray sweep on a local Ray instance; the environments' and vector
+# environments' tests again under this gymnasium.
+RAY_USAGE_STATS_ENABLED=0 NEARMISS_BIN=target/release/nearmiss "$rllib_venv/bin/pytest" -q \
+    python/tests/test_rllib.py python/tests/test_sweep.py python/tests/test_envs.py python/tests/test_vector.py
 
 echo "== Python wheel: one abi3 wheel, installed into a fresh venv without a Rust toolchain"
 NEARMISS_PYTHON="$venv/bin/python" bash python/check_wheel.sh

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import threading
 from collections.abc import Sequence
 from typing import Any, Union
 
@@ -53,18 +52,19 @@ class ConcurrentUseError(RuntimeError):
 
 
 class Exclusive:
-    """Stands in for a native core object and refuses a second thread while one is inside it.
+    """Stands in for a native core object and says so clearly when a second thread enters it.
 
-    The native cores are not thread-safe (a step releases the GIL while it runs, so another
-    Python thread could enter the same object); instead of PyO3's bare "Already borrowed",
-    the second caller gets a :class:`ConcurrentUseError` saying what to do.
+    The native cores are not thread-safe: a step releases the GIL while it runs, so another
+    Python thread could enter the same object, which PyO3 refuses with a bare ``RuntimeError``
+    ("Already borrowed"). This turns that refusal into a :class:`ConcurrentUseError` saying
+    what to do. It costs nothing on the common path (a ``try`` around the call); hot callers
+    fetch their method once with :meth:`method`.
     """
 
-    __slots__ = ("_target", "_lock", "_owner", "_methods")
+    __slots__ = ("_target", "_owner", "_methods")
 
     def __init__(self, target: Any, owner: str) -> None:
         self._target = target
-        self._lock = threading.Lock()
         self._owner = owner
         self._methods: dict[str, Any] = {}
 
@@ -75,30 +75,45 @@ class Exclusive:
             f"copies on several threads itself)"
         )
 
+    def _translate(self, e: RuntimeError) -> BaseException:
+        # PyO3's borrow errors: "Already borrowed" / "Already mutably borrowed".
+        if type(e) is RuntimeError and str(e).startswith("Already"):
+            return self._busy()
+        return e
+
+    def method(self, name: str) -> Any:
+        """The target's method ``name``, with the concurrent-use message."""
+        method = self._methods.get(name)
+        if method is None:
+            attr = getattr(self._target, name)
+            translate = self._translate
+
+            def method(*args: Any, **kwargs: Any) -> Any:
+                try:
+                    return attr(*args, **kwargs)
+                except RuntimeError as e:
+                    t = translate(e)
+                    if t is e:
+                        raise
+                    raise t from None
+
+            self._methods[name] = method
+        return method
+
     def __getattr__(self, name: str) -> Any:
         method = self._methods.get(name)
         if method is not None:
             return method
-        if not self._lock.acquire(blocking=False):
-            raise self._busy()
         try:
             attr = getattr(self._target, name)
-        finally:
-            self._lock.release()
+        except RuntimeError as e:
+            t = self._translate(e)
+            if t is e:
+                raise
+            raise t from None
         if not callable(attr):
             return attr
-        lock, busy = self._lock, self._busy
-
-        def exclusive(*args: Any, **kwargs: Any) -> Any:
-            if not lock.acquire(blocking=False):
-                raise busy()
-            try:
-                return attr(*args, **kwargs)
-            finally:
-                lock.release()
-
-        self._methods[name] = exclusive
-        return exclusive
+        return self.method(name)
 
 
 class NotCopyable:

@@ -181,6 +181,7 @@ class LowLevelEnv(_NearMissEnv):
             _nearmiss.LowLevelCore(self.scenario, self.setting, self.normalize_actions),
             "environment",
         )
+        self._step = self._core.method("step")
         self.action_space = _common.action_space(self.scenario, self.normalize_actions)
         self.metadata = _common.metadata(self.scenario)
 
@@ -191,7 +192,7 @@ class LowLevelEnv(_NearMissEnv):
             ValueError: the action is not two numbers (wrong shape or dtype) or has a NaN.
             nearmiss.ResetNeeded: the episode has ended; call ``reset``.
         """
-        return self._core.step(action)
+        return self._step(action)
 
     @property
     def applied_action(self) -> tuple[float, float]:
@@ -237,6 +238,7 @@ class HighLevelEnv(_NearMissEnv):
             ),
             "environment",
         )
+        self._step = self._core.method("step")
         self.low_level = None if low_level is None else os.fspath(low_level)
         #: Mode names, in action order.
         self.mode_names: list[str] = list(self.scenario.mode_names)
@@ -251,4 +253,4 @@ class HighLevelEnv(_NearMissEnv):
             ValueError: the action is not an integer mode index in range.
             nearmiss.ResetNeeded: the episode has ended; call ``reset``.
         """
-        return self._core.step(action)
+        return self._step(action)

@@ -8,10 +8,20 @@ and ``infos["final_obs"][i]`` / ``infos["final_info"]`` hold the final observati
 what ``gymnasium.vector.SyncVectorEnv(..., autoreset_mode=AutoresetMode.SAME_STEP)`` returns.
 The top-level infos of a copy that was reset are those of its new episode, as in Gymnasium.
 
+Zero copy. The arrays a step returns — observations, rewards, terminations, truncations, and
+every info column with its ``_key`` mask — are made once, when the vector env is made, and the
+Rust threads that step the copies write into them in place: each ``step`` returns the same
+arrays again, refilled (in a new infos dict, so that wrappers can add their keys). They are
+valid until the next ``step`` or ``reset``; keep a copy (``obs.copy()``) of what you need
+longer, or make the env with ``copy=True`` to receive fresh arrays from every step (as
+Gymnasium's ``SyncVectorEnv`` does by default). ``reset`` always returns fresh arrays. The
+actions are read in place. Only the final observations of the copies whose episode ended are
+new objects.
+
 Scenarios with cameras. Observations are dicts of batches, ``{"state": (N, n) float32,
-"<camera>": (N, height, width, channels) uint8, …}``, written by the Rust threads that step the
-copies straight into fresh numpy arrays (no per-copy Python objects); ``final_obs[i]`` is then
-copy ``i``'s final observation as the single environment gives it (a dict of unbatched arrays).
+"<camera>": (N, height, width, channels) uint8, …}``, filled in place the same way;
+``final_obs[i]`` is then copy ``i``'s final observation as the single environment gives it (a
+dict of unbatched arrays).
 
 Seeding. ``reset(seed=s)``: copy ``i`` plays episodes ``i, i + N, i + 2N, …`` of master seed
 ``s`` (so ``LowLevelEnv.reset(seed=s, options={"episode": i})`` replays copy ``i``'s first
@@ -154,6 +164,8 @@ class LowLevelVectorEnv(_NearMissVectorEnv):
         num_threads: threads to step with; ``None`` for one per core.
         autoreset_mode: only ``AutoresetMode.SAME_STEP`` (the default).
         normalize_actions: actions in ``[-1, 1]²``, as for :class:`nearmiss.LowLevelEnv`.
+        copy: return fresh arrays from every ``step`` and ``reset`` instead of the env's own
+            buffers (which are valid until the next call; see the module's documentation).
 
     ``step(actions)`` takes a float array of shape ``(num_envs, 2)``.
     """
@@ -169,9 +181,11 @@ class LowLevelVectorEnv(_NearMissVectorEnv):
         num_threads: int | None = None,
         autoreset_mode: Any = None,
         normalize_actions: bool = False,
+        copy: bool = False,
     ) -> None:
         self._init_common(num_envs, scenario, setting, render_mode, render_ppm, autoreset_mode)
         self.normalize_actions = bool(normalize_actions)
+        self.copy = bool(copy)
         self._core = _common.Exclusive(
             _nearmiss.VecCore(
                 self.scenario,
@@ -179,9 +193,11 @@ class LowLevelVectorEnv(_NearMissVectorEnv):
                 self.num_envs,
                 _common.check_num_threads(num_threads),
                 self.normalize_actions,
+                self.copy,
             ),
             "vector environment",
         )
+        self._step = self._core.method("step")
         self.single_action_space = _common.action_space(self.scenario, self.normalize_actions)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
 
@@ -199,7 +215,7 @@ class LowLevelVectorEnv(_NearMissVectorEnv):
                 actions = np.asarray(actions, dtype=np.float64)
             except (TypeError, ValueError):
                 actions = np.asarray(actions, dtype=object)  # rejected below, with the shape
-        return self._core.step(actions)
+        return self._step(actions)
 
 
 class HighLevelVectorEnv(_NearMissVectorEnv):
@@ -211,6 +227,8 @@ class HighLevelVectorEnv(_NearMissVectorEnv):
             :class:`nearmiss.HighLevelEnv`.
         num_threads: threads to step with; ``None`` for one per core.
         autoreset_mode: only ``AutoresetMode.SAME_STEP`` (the default).
+        copy: fresh arrays from every call instead of the env's own buffers, as for
+            :class:`LowLevelVectorEnv`.
 
     ``step(actions)`` takes an integer array of shape ``(num_envs,)`` of mode indices. The
     infos carry ``low_level_steps`` besides the low-level keys.
@@ -228,6 +246,7 @@ class HighLevelVectorEnv(_NearMissVectorEnv):
         render_ppm: float = _common.DEFAULT_RENDER_PPM,
         num_threads: int | None = None,
         autoreset_mode: Any = None,
+        copy: bool = False,
     ) -> None:
         scenario = _common.load_scenario(scenario)
         ts = _common.check_decision_steps(decision_steps, scenario)
@@ -240,11 +259,14 @@ class HighLevelVectorEnv(_NearMissVectorEnv):
                 None if low_level is None else os.fspath(low_level),
                 ts,
                 _common.check_num_threads(num_threads),
+                bool(copy),
             ),
             "vector environment",
         )
+        self._step = self._core.method("step")
         self.low_level = None if low_level is None else os.fspath(low_level)
         self.decision_steps = ts
+        self.copy = bool(copy)
         #: Mode names, in action order.
         self.mode_names: list[str] = list(self.scenario.mode_names)
         self.single_action_space = spaces.Discrete(self._core.mode_count)
@@ -261,4 +283,4 @@ class HighLevelVectorEnv(_NearMissVectorEnv):
         """
         if not isinstance(actions, np.ndarray):
             actions = np.asarray(actions)
-        return self._core.step(actions)
+        return self._step(actions)

@@ -9,9 +9,9 @@ use numpy::{
     PyUntypedArrayMethods,
 };
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyFloat, PyList, PyString, PyTuple};
-use pyo3::{intern, IntoPyObjectExt};
 
 pyo3::create_exception!(
     _nearmiss,
@@ -315,151 +315,6 @@ pub fn info_dict<'py>(
     Ok(d)
 }
 
-/// Column-wise infos of a batch, in Gymnasium's vector layout: every key maps to an array with
-/// one entry per environment, and `_key` to a boolean mask of the entries that are present.
-pub struct InfoColumns {
-    collision: Vec<bool>,
-    destination: Vec<bool>,
-    off_map: Vec<bool>,
-    difficult: Vec<bool>,
-    ado_visible: Vec<bool>,
-    t: Vec<f64>,
-    episode: Vec<i64>,
-    low_level_steps: Option<Vec<i64>>,
-    present: Vec<bool>,
-}
-
-impl InfoColumns {
-    /// Empty columns for `n` environments (all absent).
-    pub fn new(n: usize, high_level: bool) -> Self {
-        Self {
-            collision: vec![false; n],
-            destination: vec![false; n],
-            off_map: vec![false; n],
-            difficult: vec![false; n],
-            ado_visible: vec![false; n],
-            t: vec![0.0; n],
-            episode: vec![0; n],
-            low_level_steps: high_level.then(|| vec![0; n]),
-            present: vec![false; n],
-        }
-    }
-
-    /// Marks every entry absent (keeps the allocation).
-    pub fn clear(&mut self) {
-        self.present.fill(false);
-        self.collision.fill(false);
-        self.destination.fill(false);
-        self.off_map.fill(false);
-        self.difficult.fill(false);
-        self.ado_visible.fill(false);
-        self.t.fill(0.0);
-        self.episode.fill(0);
-        if let Some(l) = &mut self.low_level_steps {
-            l.fill(0);
-        }
-    }
-
-    /// Sets entry `i`.
-    pub fn set(&mut self, i: usize, info: &StepInfo, episode: u64, low_level_steps: u32) {
-        self.present[i] = true;
-        self.collision[i] = info.collision;
-        self.destination[i] = info.destination;
-        self.off_map[i] = info.off_map;
-        self.difficult[i] = info.setting == Setting::Difficult;
-        self.ado_visible[i] = info.ado_visible;
-        self.t[i] = info.t;
-        self.episode[i] = episode as i64;
-        if let Some(l) = &mut self.low_level_steps {
-            l[i] = i64::from(low_level_steps);
-        }
-    }
-
-    /// Whether any entry is present.
-    pub fn any(&self) -> bool {
-        self.present.iter().any(|&p| p)
-    }
-
-    /// The entries as a Gymnasium vector-info dict.
-    pub fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let d = PyDict::new(py);
-        let put = |k: &Bound<'py, PyString>, v: Bound<'py, PyAny>| -> PyResult<()> {
-            d.set_item(k, v)?;
-            let mask = PyArray1::from_slice(py, &self.present);
-            d.set_item(format!("_{}", k.to_str()?), mask)?;
-            Ok(())
-        };
-        put(
-            intern!(py, "collision"),
-            PyArray1::from_slice(py, &self.collision).into_any(),
-        )?;
-        put(
-            intern!(py, "destination"),
-            PyArray1::from_slice(py, &self.destination).into_any(),
-        )?;
-        put(
-            intern!(py, "off_map"),
-            PyArray1::from_slice(py, &self.off_map).into_any(),
-        )?;
-        let settings: Vec<Py<PyAny>> = self
-            .difficult
-            .iter()
-            .zip(&self.present)
-            .map(|(&d, &p)| {
-                if !p {
-                    py.None()
-                } else if d {
-                    setting_str(py, Setting::Difficult)
-                        .clone()
-                        .into_any()
-                        .unbind()
-                } else {
-                    setting_str(py, Setting::Easy).clone().into_any().unbind()
-                }
-            })
-            .collect();
-        put(
-            intern!(py, "setting"),
-            PyArray1::from_vec(py, settings).into_any(),
-        )?;
-        put(
-            intern!(py, "ado_visible"),
-            PyArray1::from_slice(py, &self.ado_visible).into_any(),
-        )?;
-        put(
-            intern!(py, "t"),
-            PyArray1::from_slice(py, &self.t).into_any(),
-        )?;
-        put(
-            intern!(py, "episode_index"),
-            PyArray1::from_slice(py, &self.episode).into_any(),
-        )?;
-        if let Some(l) = &self.low_level_steps {
-            put(
-                intern!(py, "low_level_steps"),
-                PyArray1::from_slice(py, l).into_any(),
-            )?;
-        }
-        Ok(d)
-    }
-}
-
-/// Final observations in Gymnasium's `SAME_STEP` layout: an object array with the final
-/// observation (a float32 array, or a dict for scenarios with cameras) of every environment
-/// that ended, `None` elsewhere.
-pub fn final_obs_array<'py>(
-    py: Python<'py>,
-    rows: impl Iterator<Item = Option<PyResult<Bound<'py, PyAny>>>>,
-) -> PyResult<Bound<'py, PyAny>> {
-    let items = rows
-        .map(|r| match r {
-            Some(o) => o.map(Bound::unbind),
-            None => Ok(py.None()),
-        })
-        .collect::<PyResult<Vec<Py<PyAny>>>>()?;
-    PyArray1::from_vec(py, items).into_bound_py_any(py)
-}
-
 /// The world drawn top-down as an `(height, width, 3)` uint8 RGB array.
 pub fn render_rgb<'py>(
     py: Python<'py>,
@@ -481,41 +336,4 @@ pub fn render_rgb<'py>(
         o.copy_from_slice(&p[..3]);
     }
     Ok(a)
-}
-
-/// The flags of one vector step, one entry per copy.
-pub struct VectorFlags {
-    /// Rewards.
-    pub rewards: Vec<f64>,
-    /// `terminated` per copy.
-    pub terms: Vec<bool>,
-    /// `truncated` per copy.
-    pub truncs: Vec<bool>,
-}
-
-/// A vector step's `(obs, rewards, terminations, truncations, infos)` in Gymnasium's same-step
-/// autoreset layout: copies that finished (`done`) get `final_obs` and `final_info` entries,
-/// with their `_final_obs` / `_final_info` masks, as `SyncVectorEnv` gives them.
-pub fn vector_step_result<'py, 'a>(
-    py: Python<'py>,
-    obs: Bound<'py, PyAny>,
-    flags: VectorFlags,
-    infos: Bound<'py, PyDict>,
-    finals: Option<(Bound<'a, PyAny>, Bound<'py, PyDict>)>,
-    done: &[bool],
-) -> PyResult<Bound<'py, PyTuple>> {
-    if let Some((final_obs, final_info)) = finals {
-        infos.set_item(intern!(py, "final_obs"), final_obs)?;
-        infos.set_item(intern!(py, "_final_obs"), PyArray1::from_slice(py, done))?;
-        infos.set_item(intern!(py, "final_info"), final_info)?;
-        infos.set_item(intern!(py, "_final_info"), PyArray1::from_slice(py, done))?;
-    }
-    (
-        obs,
-        PyArray1::from_vec(py, flags.rewards),
-        PyArray1::from_vec(py, flags.terms),
-        PyArray1::from_vec(py, flags.truncs),
-        infos,
-    )
-        .into_pyobject(py)
 }

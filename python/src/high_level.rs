@@ -5,21 +5,20 @@
 //! low-level model) for `decision_steps` low-level steps, or fewer when the episode ends; the
 //! reward is the sum of the low-level rewards. Built on `nearmiss_hreil::high_level`.
 
-use crate::convert::{self, InfoColumns, ResetNeeded};
-use crate::obs::{self, BatchArrays, ObsSpec, Snapshot};
+use crate::convert::{self, ResetNeeded};
+use crate::obs::{self, ObsSpec};
 use crate::scenario::PyScenario;
-use crate::vec_env::{in_pool, thread_pool};
+use crate::vector::{PyCopy, VectorCore};
 use crate::{guard, InternalError};
 use nearmiss_hreil::high_level::{
     driving_env, DrivingHighLevelEnv, HighLevelError, HighLevelStep, ModeSet,
 };
-use nearmiss_scenarios::{EnvError, Scenario, SettingChoice, StepInfo};
+use nearmiss_scenarios::{EnvError, Observation, Scenario, SettingChoice, StepInfo};
 use numpy::PyArray3;
 use pyo3::exceptions::PyValueError;
 
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
-use rayon::prelude::*;
 use std::path::{Path, PathBuf};
 use std::sync::{Arc, Mutex, MutexGuard};
 
@@ -190,45 +189,52 @@ impl HighLevelCore {
     }
 }
 
-struct HlSlot {
-    env: DrivingHighLevelEnv,
-    episode: u64,
-    outcome: Option<HighLevelStep>,
-    /// Set when the last step ended an episode: its last observation is in `final_obs`.
-    final_info: Option<StepInfo>,
-    final_obs: Snapshot,
+impl PyCopy for DrivingHighLevelEnv {
+    fn observation(&self) -> &Observation {
+        self.low_level().observation()
+    }
+    fn info(&self) -> &StepInfo {
+        self.low_level().info()
+    }
+    fn reward(o: &HighLevelStep) -> f64 {
+        o.reward
+    }
+    fn flags(o: &HighLevelStep) -> (bool, bool) {
+        (o.terminated, o.truncated)
+    }
+    fn low_level_steps(o: &HighLevelStep) -> u32 {
+        o.low_level_steps
+    }
+    fn error(e: HighLevelError) -> PyErr {
+        hl_error(e)
+    }
 }
 
 /// N high-level environments stepped together; wrapped by `nearmiss.HighLevelVectorEnv`.
 ///
-/// As the low-level vector env: copy `i` plays episodes `i, i + N, …` of the master seed and
-/// resets itself in the step that ends an episode, keeping the final observation and info; the
-/// threads write the observations (images included) straight into the returned arrays.
+/// As the low-level vector env, on the same engine ([`VectorCore`]): copy `i` plays episodes
+/// `i, i + N, …` of the master seed and resets itself in the step that ends an episode, keeping
+/// the final observation and info; the threads write every output straight into the arrays.
 #[pyclass(module = "nearmiss._nearmiss")]
 pub struct HighLevelVecCore {
-    slots: Mutex<Vec<HlSlot>>,
-    spec: ObsSpec,
-    pool: Option<rayon::ThreadPool>,
-    n: usize,
+    core: VectorCore<DrivingHighLevelEnv>,
     modes: usize,
-    master_seed: u64,
-    ready: bool,
-    actions: Vec<usize>,
-    infos: InfoColumns,
-    finals: InfoColumns,
 }
 
 #[pymethods]
 impl HighLevelVecCore {
     #[new]
-    #[pyo3(signature = (scenario, setting, num_envs, low_level=None, decision_steps=None, num_threads=None))]
+    #[pyo3(signature = (scenario, setting, num_envs, low_level=None, decision_steps=None, num_threads=None, copy=false))]
+    #[allow(clippy::too_many_arguments)]
     fn new(
+        py: Python<'_>,
         scenario: &PyScenario,
         setting: &str,
         num_envs: usize,
         low_level: Option<PathBuf>,
         decision_steps: Option<u32>,
         num_threads: Option<usize>,
+        copy: bool,
     ) -> PyResult<Self> {
         let choice = convert::parse_setting(setting)?;
         if num_envs == 0 {
@@ -237,26 +243,12 @@ impl HighLevelVecCore {
         let s = &scenario.inner;
         let ts = self::decision_steps(s, decision_steps)?;
         let factory = load_modes(s, low_level.as_deref())?;
-        let slots: Vec<HlSlot> = (0..num_envs)
-            .map(|i| HlSlot {
-                env: driving_env(s, choice, factory.make(), ts),
-                episode: i as u64,
-                outcome: None,
-                final_info: None,
-                final_obs: Snapshot::default(),
-            })
+        let envs = (0..num_envs)
+            .map(|_| driving_env(s, choice, factory.make(), ts))
             .collect();
         Ok(Self {
-            slots: Mutex::new(slots),
-            spec: ObsSpec::of(s),
-            pool: thread_pool(num_threads)?,
-            n: num_envs,
+            core: VectorCore::new(py, envs, ObsSpec::of(s), true, num_threads, copy)?,
             modes: s.mode_count(),
-            master_seed: 0,
-            ready: false,
-            actions: Vec::with_capacity(num_envs),
-            infos: InfoColumns::new(num_envs, true),
-            finals: InfoColumns::new(num_envs, true),
         })
     }
 
@@ -266,38 +258,7 @@ impl HighLevelVecCore {
         py: Python<'py>,
         master_seed: u64,
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyDict>)> {
-        self.ready = false;
-        self.master_seed = master_seed;
-        let mut batch = BatchArrays::new(py, &self.spec, self.n);
-        {
-            let mut rows = batch.rows();
-            let (slots, pool) = (get(&mut self.slots), self.pool.as_ref());
-            py.detach(|| {
-                guard("reset", || {
-                    in_pool(pool, || {
-                        slots
-                            .par_iter_mut()
-                            .zip(rows.par_iter_mut())
-                            .enumerate()
-                            .for_each(|(i, (s, row))| {
-                                s.episode = i as u64;
-                                s.outcome = None;
-                                s.final_info = None;
-                                let o = s.env.reset_episode(master_seed, s.episode);
-                                row.write(&o.values, &o.images);
-                            })
-                    });
-                    Ok(())
-                })
-            })?;
-        }
-        self.ready = true;
-        let obs = batch.into_py(py, &self.spec)?;
-        self.infos.clear();
-        for (i, s) in get(&mut self.slots).iter().enumerate() {
-            self.infos.set(i, s.env.low_level().info(), s.episode, 0);
-        }
-        Ok((obs, self.infos.to_dict(py)?))
+        self.core.reset(py, master_seed)
     }
 
     /// Steps copy `i` with mode `modes[i]`; returns `(obs, rewards, terminations, truncations,
@@ -307,98 +268,9 @@ impl HighLevelVecCore {
         py: Python<'py>,
         modes: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyTuple>> {
-        convert::parse_modes(modes, self.n, self.modes, &mut self.actions)?;
-        if !self.ready {
-            return Err(ResetNeeded::new_err(
-                "call reset before step (or again after an internal error)",
-            ));
-        }
-        let mut batch = BatchArrays::new(py, &self.spec, self.n);
-        let r = {
-            let mut rows = batch.rows();
-            let (seed, n) = (self.master_seed, self.n as u64);
-            let (slots, pool, acts) = (get(&mut self.slots), self.pool.as_ref(), &self.actions);
-            py.detach(|| {
-                guard("step", || {
-                    in_pool(pool, || {
-                        let results: Vec<Result<(), HighLevelError>> = slots
-                            .par_iter_mut()
-                            .zip(acts.par_iter())
-                            .zip(rows.par_iter_mut())
-                            .map(|((s, &m), row)| {
-                                let out = s.env.step(m)?;
-                                s.final_info = None;
-                                if out.terminated || out.truncated {
-                                    let low = s.env.low_level();
-                                    s.final_obs.copy_from(low.observation());
-                                    s.final_info = Some(*low.info());
-                                    s.episode += n;
-                                    s.env.reset_episode(seed, s.episode);
-                                }
-                                s.outcome = Some(out);
-                                let o = s.env.low_level().observation();
-                                row.write(&o.values, &o.images);
-                                Ok(())
-                            })
-                            .collect();
-                        // The first error in copy order, whatever the threads' timing.
-                        results.into_iter().collect::<Result<(), _>>()
-                    })
-                    .map_err(hl_error)
-                })
-            })
-        };
-        if let Err(e) = r {
-            if e.is_instance_of::<InternalError>(py) {
-                self.ready = false;
-            }
-            return Err(e);
-        }
-        let n = self.n;
-        let obs = batch.into_py(py, &self.spec)?;
-        let mut rewards = Vec::with_capacity(n);
-        let mut terms = Vec::with_capacity(n);
-        let mut truncs = Vec::with_capacity(n);
-        let mut done = vec![false; n];
-        self.infos.clear();
-        self.finals.clear();
-        let slots = get(&mut self.slots);
-        for (i, s) in slots.iter().enumerate() {
-            let o = s.outcome.expect("stepped");
-            rewards.push(o.reward);
-            terms.push(o.terminated);
-            truncs.push(o.truncated);
-            if let Some(fi) = &s.final_info {
-                done[i] = true;
-                self.finals
-                    .set(i, fi, s.episode - n as u64, o.low_level_steps);
-                self.infos.set(i, s.env.low_level().info(), s.episode, 0);
-            } else {
-                self.infos
-                    .set(i, s.env.low_level().info(), s.episode, o.low_level_steps);
-            }
-        }
-        let infos = self.infos.to_dict(py)?;
-        let finals = if self.finals.any() {
-            let spec = &self.spec;
-            let fo = guard("step", || {
-                convert::final_obs_array(
-                    py,
-                    slots
-                        .iter()
-                        .map(|s| s.final_info.is_some().then(|| s.final_obs.to_py(py, spec))),
-                )
-            })?;
-            Some((fo, self.finals.to_dict(py)?))
-        } else {
-            None
-        };
-        let flags = convert::VectorFlags {
-            rewards,
-            terms,
-            truncs,
-        };
-        convert::vector_step_result(py, obs, flags, infos, finals, &done)
+        let n = self.core.num_envs();
+        convert::parse_modes(modes, n, self.modes, &mut self.core.actions)?;
+        self.core.step(py)
     }
 
     /// Copy `i`'s current frame, `(height, width, 3)` uint8.
@@ -408,33 +280,22 @@ impl HighLevelVecCore {
         i: usize,
         ppm: f64,
     ) -> PyResult<Bound<'py, PyArray3<u8>>> {
-        if i >= self.n {
-            return Err(PyValueError::new_err(format!(
-                "environment index {i} out of range for {} environments",
-                self.n
-            )));
-        }
-        let slots = lock(&self.slots);
-        guard("render", || {
-            convert::render_rgb(py, slots[i].env.low_level().world(), ppm)
-        })
+        self.core.with_slot(i, |s| {
+            guard("render", || {
+                convert::render_rgb(py, s.env.low_level().world(), ppm)
+            })
+        })?
     }
 
     /// The episode index copy `i` is playing.
     fn episode(&self, i: usize) -> PyResult<u64> {
-        if i >= self.n {
-            return Err(PyValueError::new_err(format!(
-                "environment index {i} out of range for {} environments",
-                self.n
-            )));
-        }
-        Ok(lock(&self.slots)[i].episode)
+        self.core.with_slot(i, |s| s.episode)
     }
 
     /// Number of copies.
     #[getter]
     fn num_envs(&self) -> usize {
-        self.n
+        self.core.num_envs()
     }
 
     /// Number of modes.
@@ -446,9 +307,7 @@ impl HighLevelVecCore {
     /// Threads stepping the copies.
     #[getter]
     fn num_threads(&self) -> usize {
-        self.pool
-            .as_ref()
-            .map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
+        self.core.num_threads()
     }
 }
 

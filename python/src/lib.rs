@@ -18,6 +18,7 @@
 //! Every entry point runs inside [`guard`], so a Rust panic never unwinds into the interpreter:
 //! it becomes a `RuntimeError`, and the object it happened in refuses to step until it is reset.
 
+mod buffers;
 mod convert;
 mod env;
 mod high_level;
@@ -26,6 +27,7 @@ mod run;
 mod scenario;
 mod sim;
 mod vec_env;
+mod vector;
 
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;

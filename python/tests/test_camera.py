@@ -197,7 +197,7 @@ def vector_run(high_level: bool, threads: int, steps: int = 60, n: int = 8) -> l
     vec.action_space.seed(3)
     for _ in range(steps // 4 if high_level else steps):
         obs, r, te, tr, info = vec.step(vec.action_space.sample())
-        out += [obs["state"], obs["front"], r, te, tr]
+        out += [obs["state"].copy(), obs["front"].copy(), r.copy(), te.copy(), tr.copy()]
         if "final_obs" in info:
             out += [f["front"] for f in info["final_obs"] if f is not None]
     return out
@@ -221,7 +221,7 @@ def test_vector_env_batches_images() -> None:
             assert a.shape == (n, *shape) and a.dtype == np.uint8
             assert a.flags.c_contiguous and a.flags.owndata and a.flags.writeable
             if prev is not None:
-                assert not np.shares_memory(a, prev[cam]), "fresh arrays every step"
+                assert a is prev[cam], "the env's own buffers, refilled in place"
         prev = obs
         seen.append(obs["front"][0].copy())
     assert obs in vec.observation_space

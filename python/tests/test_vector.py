@@ -112,11 +112,11 @@ def test_vector_env_matches_n_single_envs(scenario_name: str, high_level: bool) 
 def test_results_do_not_depend_on_the_thread_count(high_level: bool) -> None:
     def run(threads: int) -> list[np.ndarray]:
         vec = vector_env(high_level, "unprotected-turn", 64, num_threads=threads)
-        out = [vec.reset(seed=3)[0]]
+        out = [vec.reset(seed=3)[0].copy()]
         vec.action_space.seed(5)
         for _ in range(100):
             o, r, te, tr, _ = vec.step(vec.action_space.sample())
-            out += [o, r, te, tr]
+            out += [o.copy(), r.copy(), te.copy(), tr.copy()]
         return out
 
     for a, b in zip(run(1), run(2)):
@@ -156,6 +156,96 @@ def test_same_step_layout_matches_gymnasiums_sync_vector_env() -> None:
     assert layout(v_info) == layout(s_info)
     assert v_obs.shape == s_obs.shape and v_obs.dtype == s_obs.dtype
     assert v_rew.dtype == s_rew.dtype
+
+
+def _flatten(v, prefix=""):
+    """An info dict (or array) as a flat {key: copied value} dict, for comparing steps."""
+    if isinstance(v, dict):
+        out = {}
+        for k, x in v.items():
+            out.update(_flatten(x, f"{prefix}/{k}"))
+        return out
+    if isinstance(v, np.ndarray) and v.dtype == object:
+        return {
+            f"{prefix}[{i}]": (None if x is None else np.array(x, copy=True))
+            for i, x in enumerate(v)
+        }
+    return {prefix: np.array(v, copy=True)}
+
+
+def _assert_same(a: dict, b: dict) -> None:
+    assert a.keys() == b.keys()
+    for k in a:
+        if a[k] is None or b[k] is None:
+            assert a[k] is None and b[k] is None, k
+        else:
+            np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+@pytest.mark.parametrize("high_level", [False, True])
+def test_zero_copy_buffers_are_reused_and_hold_what_copy_true_returns(high_level: bool) -> None:
+    """By default a step returns the env's own arrays, refilled in place (the same objects at
+    every step); with copy=True it returns fresh arrays. Both give the same numbers. A reset
+    returns fresh arrays either way."""
+    n = 16
+    shared = vector_env(high_level, "halting-car", n)
+    fresh = vector_env(high_level, "halting-car", n, copy=True)
+    a_obs, a_info = shared.reset(seed=8)
+    b_obs, b_info = fresh.reset(seed=8)
+    np.testing.assert_array_equal(a_obs, b_obs)
+    assert shared.reset(seed=8)[0] is not a_obs
+    _assert_same(_flatten(a_info), _flatten(b_info))
+    shared.action_space.seed(1)
+    ends = 0
+    first = None
+    for _ in range(120 if high_level else 300):
+        actions = shared.action_space.sample()
+        a = shared.step(actions)
+        b = fresh.step(actions)
+        if first is None:
+            first = a
+        # The same arrays every step (in a new infos dict), fresh ones with copy=True.
+        for x, y in zip(a[:4], first[:4]):
+            assert x is y
+        assert (a[4] is not first[4]) == (a is not first)
+        assert a[4]["collision"] is first[4]["collision"]
+        assert b[0] is not a[0] and b[0].base is None
+        for x, y in zip(a[:4], b[:4]):
+            np.testing.assert_array_equal(x, y)
+        _assert_same(_flatten(a[4]), _flatten(b[4]))
+        if "final_obs" in a[4]:
+            ends += int(a[4]["_final_obs"].sum())
+        else:
+            assert "final_info" not in a[4] and "_final_obs" not in a[4]
+    assert ends > n, "episodes ended (and the final keys came and went) during the test"
+
+
+def test_a_zero_copy_step_allocates_no_arrays() -> None:
+    """tracemalloc sees numpy's data allocations: a step that ends no episode allocates
+    nothing of the size of the outputs with the default buffers, and a copy with copy=True."""
+    import tracemalloc
+
+    n = 512
+
+    def peak_growth(env) -> int:
+        env.reset(seed=0)
+        actions = np.zeros((n, 2), np.float32)
+        env.step(actions)
+        tracemalloc.start()
+        try:
+            base = tracemalloc.get_traced_memory()[0]
+            tracemalloc.reset_peak()
+            for _ in range(5):  # the first steps of an episode: nothing ends
+                out = env.step(actions)
+                assert not (out[2].any() or out[3].any())
+                del out
+            return tracemalloc.get_traced_memory()[1] - base
+        finally:
+            tracemalloc.stop()
+
+    obs_bytes = n * nearmiss.LowLevelVectorEnv(1, "merge").single_observation_space.shape[0] * 4
+    assert peak_growth(nearmiss.LowLevelVectorEnv(n, "merge")) < obs_bytes // 4
+    assert peak_growth(nearmiss.LowLevelVectorEnv(n, "merge", copy=True)) >= obs_bytes
 
 
 def test_record_episode_statistics_wrapper_works() -> None:

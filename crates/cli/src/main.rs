@@ -41,6 +41,8 @@ enum Command {
     Eval(commands::eval::Args),
     /// Run the paper's whole study: collect → train-il → train-hl → eval → figures → report.
     Reproduce(commands::reproduce::Args),
+    /// The multi-seed summary of finished studies (as `reproduce --seeds` writes it).
+    Summarize(commands::summarize::Args),
     /// Estimate how rare a policy's failures are (cross-entropy search + importance sampling).
     Stress(commands::stress::Args),
     /// The local web app: drive scenarios by hand, replay recorded episodes, run the user study.
@@ -76,6 +78,7 @@ fn main() -> ExitCode {
         Command::TrainHl(args) => commands::train_hl::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::Reproduce(args) => commands::reproduce::run(args),
+        Command::Summarize(args) => commands::summarize::run(args),
         Command::Stress(args) => commands::stress::run(args),
         Command::Serve(args) => commands::serve::run(args),
         Command::Survey(cmd) => commands::survey::run(cmd),

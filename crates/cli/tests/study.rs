@@ -227,6 +227,40 @@ fn reproduce_at_many_seeds_summarises_them() {
     other.push("--resume");
     let o = nearmiss(&other);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    // `summarize` of the two seeds' studies (given in the other order) makes the same summary
+    // from their results.json files, wall times aside.
+    let again = out.join("again");
+    let o = nearmiss(&[
+        "summarize",
+        "--out",
+        again.to_str().unwrap(),
+        out.join("seed-9").to_str().unwrap(),
+        out.join("seed-3/results.json").to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut t: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(again.join("summary.json")).unwrap()).unwrap();
+    let mut s = s;
+    s["seconds"] = serde_json::Value::Null;
+    t["seconds"] = serde_json::Value::Null;
+    assert_eq!(s, t);
+    // A scenario given twice at one seed is refused, and so is a directory without results.
+    let o = nearmiss(&[
+        "summarize",
+        "--out",
+        again.to_str().unwrap(),
+        out.join("seed-3").to_str().unwrap(),
+        out.join("seed-3").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("in both"), "{}", stderr(&o));
+    let o = nearmiss(&[
+        "summarize",
+        "--out",
+        again.to_str().unwrap(),
+        "/nonexistent",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     let _ = std::fs::remove_dir_all(&out);
 }
 

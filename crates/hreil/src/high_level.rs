@@ -13,6 +13,7 @@
 
 use crate::low_level::{LowLevelModel, ModelError};
 use nearmiss_learn::ppo::{DiscreteVecEnv, Transition};
+use nearmiss_scenarios::autoreset::{AutoReset, Episodic, Slot};
 use nearmiss_scenarios::rng::{episode_rng, Process, Rng};
 use nearmiss_scenarios::{Env, EnvError, Observation, Policy, Scenario, SettingChoice};
 use rayon::prelude::*;
@@ -318,23 +319,37 @@ pub fn driving_env(
     )
 }
 
-struct Slot<E: LowLevelEnv, M: Mode<E>> {
-    env: HighLevelEnv<E, M>,
-    episode: u64,
-    outcome: Option<HighLevelStep>,
-    final_obs: Option<Vec<f32>>,
+impl<E: LowLevelEnv, M: Mode<E>> Episodic for HighLevelEnv<E, M> {
+    type Action = usize;
+    type Outcome = HighLevelStep;
+    type Error = HighLevelError;
+    fn start(&mut self, master_seed: u64, episode: u64) {
+        self.reset_episode(master_seed, episode);
+    }
+    fn advance(&mut self, mode: usize) -> Result<HighLevelStep, HighLevelError> {
+        self.step(mode)
+    }
+    fn ends(o: &HighLevelStep) -> bool {
+        o.terminated || o.truncated
+    }
 }
 
-/// N high-level environments stepped together, in parallel, with automatic reset. Copy `i`
-/// plays episodes `i, i + N, i + 2N, …` of the master seed, so results do not depend on the
-/// number of threads. When a copy ends an episode, [`HighLevelVecEnv::final_observation`] keeps
-/// its last observation and [`HighLevelVecEnv::observations`] already holds the next episode's
-/// first one.
+/// N high-level environments stepped together, in parallel, with automatic reset (the one
+/// vectoriser, [`AutoReset`]). Copy `i` plays episodes `i, i + N, i + 2N, …` of the master
+/// seed, so results do not depend on the number of threads. When a copy ends an episode,
+/// [`HighLevelVecEnv::final_observation`] keeps its last observation and
+/// [`HighLevelVecEnv::observations`] already holds the next episode's first one.
 pub struct HighLevelVecEnv<E: LowLevelEnv, M: Mode<E>> {
-    slots: Vec<Slot<E, M>>,
-    master_seed: u64,
+    copies: AutoReset<HighLevelEnv<E, M>, Vec<f32>>,
     obs_dim: usize,
     obs: Vec<f32>,
+}
+
+fn write_values<E: LowLevelEnv, M: Mode<E>>(
+    s: &Slot<HighLevelEnv<E, M>, Vec<f32>>,
+    row: &mut [f32],
+) {
+    row.copy_from_slice(s.env.low_level().values());
 }
 
 impl<E: LowLevelEnv, M: Mode<E>> HighLevelVecEnv<E, M> {
@@ -344,17 +359,7 @@ impl<E: LowLevelEnv, M: Mode<E>> HighLevelVecEnv<E, M> {
         let obs_dim = envs[0].low_level().values().len();
         let n = envs.len();
         Self {
-            slots: envs
-                .into_iter()
-                .enumerate()
-                .map(|(i, env)| Slot {
-                    env,
-                    episode: i as u64,
-                    outcome: None,
-                    final_obs: None,
-                })
-                .collect(),
-            master_seed: 0,
+            copies: AutoReset::new(envs),
             obs_dim,
             obs: vec![0.0; n * obs_dim],
         }
@@ -362,65 +367,48 @@ impl<E: LowLevelEnv, M: Mode<E>> HighLevelVecEnv<E, M> {
 
     /// Number of copies.
     pub fn len(&self) -> usize {
-        self.slots.len()
+        self.copies.len()
     }
 
     /// Whether there are no copies (never: construction needs one).
     pub fn is_empty(&self) -> bool {
-        self.slots.is_empty()
+        self.copies.is_empty()
     }
 
     /// Resets every copy: copy `i` starts episode `first_episode + i` of `master_seed` (and
     /// plays `first_episode + i + N`, … after it).
     pub fn reset(&mut self, master_seed: u64, first_episode: u64) -> &[f32] {
-        self.master_seed = master_seed;
-        self.slots.par_iter_mut().enumerate().for_each(|(i, s)| {
-            s.episode = first_episode + i as u64;
-            s.outcome = None;
-            s.final_obs = None;
-            s.env.reset_episode(master_seed, s.episode);
-        });
-        self.gather();
+        let rows = self.obs.par_chunks_mut(self.obs_dim.max(1));
+        self.copies
+            .reset(master_seed, first_episode, rows, write_values);
         &self.obs
     }
 
     /// Steps copy `i` with mode `modes[i]`; finished copies reset themselves.
     pub fn step(&mut self, modes: &[usize]) -> Result<&[f32], HighLevelError> {
-        if modes.len() != self.slots.len() {
+        if modes.len() != self.len() {
             return Err(HighLevelError::ActionCount {
                 given: modes.len(),
-                envs: self.slots.len(),
+                envs: self.len(),
             });
         }
-        let count = self.slots[0].env.mode_count();
+        let count = self.mode_count();
         if let Some(&mode) = modes.iter().find(|&&m| m >= count) {
             return Err(HighLevelError::BadMode { mode, count });
         }
-        let (seed, n) = (self.master_seed, self.slots.len() as u64);
-        self.slots
-            .par_iter_mut()
-            .zip(modes.par_iter())
-            .map(|(s, &m)| {
-                let out = s.env.step(m)?;
-                s.final_obs = None;
-                if out.terminated || out.truncated {
-                    s.final_obs = Some(s.env.low_level().values().to_vec());
-                    s.episode += n;
-                    s.env.reset_episode(seed, s.episode);
-                }
-                s.outcome = Some(out);
-                Ok(())
-            })
-            .collect::<Result<(), HighLevelError>>()?;
-        self.gather();
-        Ok(&self.obs)
-    }
-
-    fn gather(&mut self) {
-        let d = self.obs_dim;
-        for (i, s) in self.slots.iter().enumerate() {
-            self.obs[i * d..(i + 1) * d].copy_from_slice(s.env.low_level().values());
+        let keep = |e: &HighLevelEnv<E, M>, _: &HighLevelStep, k: &mut Vec<f32>| {
+            k.clear();
+            k.extend_from_slice(e.low_level().values());
+        };
+        if rayon::current_num_threads() == 1 {
+            // One thread: no parallel iterator's bookkeeping.
+            let rows = self.obs.chunks_mut(self.obs_dim.max(1));
+            self.copies.step_serial(modes, rows, keep, write_values)?;
+        } else {
+            let rows = self.obs.par_chunks_mut(self.obs_dim.max(1));
+            self.copies.step(modes, rows, keep, write_values)?;
         }
+        Ok(&self.obs)
     }
 
     /// Observations, copy-major: `len() × observation_dim()`.
@@ -435,27 +423,28 @@ impl<E: LowLevelEnv, M: Mode<E>> HighLevelVecEnv<E, M> {
 
     /// Number of modes.
     pub fn mode_count(&self) -> usize {
-        self.slots[0].env.mode_count()
+        self.copies.slot(0).env.mode_count()
     }
 
     /// The last step's outcome of copy `i` (`None` right after reset).
     pub fn outcome(&self, i: usize) -> Option<&HighLevelStep> {
-        self.slots[i].outcome.as_ref()
+        self.copies.slot(i).outcome.as_ref()
     }
 
     /// If copy `i`'s last step ended an episode, its final observation.
     pub fn final_observation(&self, i: usize) -> Option<&[f32]> {
-        self.slots[i].final_obs.as_deref()
+        let s = self.copies.slot(i);
+        s.ended.then_some(&s.kept[..])
     }
 
     /// The episode index copy `i` is playing.
     pub fn episode(&self, i: usize) -> u64 {
-        self.slots[i].episode
+        self.copies.slot(i).episode
     }
 
     /// Copy `i` itself.
     pub fn env(&self, i: usize) -> &HighLevelEnv<E, M> {
-        &self.slots[i].env
+        &self.copies.slot(i).env
     }
 }
 
@@ -490,12 +479,12 @@ impl<E: LowLevelEnv, M: Mode<E>> DiscreteVecEnv for HighLevelVecEnv<E, M> {
         HighLevelVecEnv::reset(self, seed, first_episode)
     }
     fn next_episode(&self) -> u64 {
-        self.slots.iter().map(|s| s.episode + 1).max().unwrap_or(0)
+        self.copies.next_episode()
     }
     fn step(&mut self, actions: &[usize], out: &mut [Transition]) -> Result<&[f32], Self::Error> {
         HighLevelVecEnv::step(self, actions)?;
-        for (i, t) in out.iter_mut().enumerate() {
-            let o = self.slots[i].outcome.expect("stepped");
+        for (t, s) in out.iter_mut().zip(self.copies.slots()) {
+            let o = s.outcome.expect("stepped");
             *t = Transition {
                 reward: o.reward,
                 terminated: o.terminated,

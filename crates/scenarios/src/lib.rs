@@ -9,6 +9,7 @@
 //! Data flows one way: scenario file → world (from `nearmiss-sim`) → environment → policy.
 
 pub mod ado;
+pub mod autoreset;
 pub mod camera_spec;
 pub mod check;
 pub mod env;

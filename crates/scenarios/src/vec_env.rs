@@ -4,46 +4,52 @@
 //! Copy `i` plays episodes `i, i + N, i + 2N, …` of the master seed, so every copy's sequence of
 //! episodes — and therefore every result — is the same whatever the number of threads.
 //!
+//! Built on the one auto-reset vectoriser, [`crate::autoreset::AutoReset`].
+//!
 //! Auto-reset happens in the same call: when copy `i` ends an episode, its final observation is
 //! kept in [`VecEnv::final_observation`], and [`VecEnv::observations`] already holds the first
 //! observation of its next episode (the reward, flags and info are those of the final step).
 
+use crate::autoreset::{AutoReset, Episodic, Slot};
 use crate::env::{Env, EnvError, SettingChoice, StepInfo, StepOutcome};
 use crate::scenario::Scenario;
 use nearmiss_sim::Control;
 use rayon::prelude::*;
 use std::sync::Arc;
 
-struct Slot {
-    env: Env,
-    episode: u64,
-    outcome: Option<StepOutcome>,
-    final_obs: Option<Vec<f32>>,
+impl Episodic for Env {
+    type Action = Control;
+    type Outcome = StepOutcome;
+    type Error = EnvError;
+    fn start(&mut self, master_seed: u64, episode: u64) {
+        self.reset_episode(master_seed, episode);
+    }
+    fn advance(&mut self, action: Control) -> Result<StepOutcome, EnvError> {
+        self.step(action)
+    }
+    fn ends(o: &StepOutcome) -> bool {
+        o.terminated || o.truncated
+    }
 }
 
 /// N environments stepped together.
 pub struct VecEnv {
-    slots: Vec<Slot>,
-    master_seed: u64,
+    /// The copies; each keeps the final observation of the last episode it ended.
+    copies: AutoReset<Env, Vec<f32>>,
     obs_dim: usize,
     obs: Vec<f32>,
+}
+
+fn write_values(s: &Slot<Env, Vec<f32>>, row: &mut [f32]) {
+    row.copy_from_slice(&s.env.observation().values);
 }
 
 impl VecEnv {
     /// `n` copies of `scenario`'s environment.
     pub fn new(scenario: Arc<Scenario>, choice: SettingChoice, n: usize) -> Self {
         let obs_dim = scenario.layout.len();
-        let slots = (0..n)
-            .map(|i| Slot {
-                env: Env::new(Arc::clone(&scenario), choice),
-                episode: i as u64,
-                outcome: None,
-                final_obs: None,
-            })
-            .collect();
         Self {
-            slots,
-            master_seed: 0,
+            copies: AutoReset::new((0..n).map(|_| Env::new(Arc::clone(&scenario), choice))),
             obs_dim,
             obs: vec![0.0; n * obs_dim],
         }
@@ -51,12 +57,12 @@ impl VecEnv {
 
     /// Number of copies.
     pub fn len(&self) -> usize {
-        self.slots.len()
+        self.copies.len()
     }
 
     /// Whether there are no copies.
     pub fn is_empty(&self) -> bool {
-        self.slots.is_empty()
+        self.copies.is_empty()
     }
 
     /// Observation length.
@@ -66,24 +72,14 @@ impl VecEnv {
 
     /// Resets every copy: copy `i` starts episode `i` of `master_seed`.
     pub fn reset(&mut self, master_seed: u64) -> &[f32] {
-        self.master_seed = master_seed;
-        self.slots.par_iter_mut().enumerate().for_each(|(i, s)| {
-            s.episode = i as u64;
-            s.outcome = None;
-            s.final_obs = None;
-            s.env.reset_episode(master_seed, s.episode);
-        });
-        self.gather();
+        let rows = self.obs.par_chunks_mut(self.obs_dim.max(1));
+        self.copies.reset(master_seed, 0, rows, write_values);
         &self.obs
     }
 
     /// Steps copy `i` with `actions[i]`; finished copies reset themselves.
     pub fn step(&mut self, actions: &[Control]) -> Result<&[f32], EnvError> {
-        assert_eq!(
-            actions.len(),
-            self.slots.len(),
-            "one action per environment"
-        );
+        assert_eq!(actions.len(), self.len(), "one action per environment");
         if let Some(a) = actions
             .iter()
             .find(|a| a.steering.is_nan() || a.acceleration.is_nan())
@@ -93,33 +89,19 @@ impl VecEnv {
                 acceleration: a.acceleration,
             });
         }
-        let (seed, n) = (self.master_seed, self.slots.len() as u64);
-        let results: Vec<Result<(), EnvError>> = self
-            .slots
-            .par_iter_mut()
-            .zip(actions.par_iter())
-            .map(|(s, a)| {
-                let out = s.env.step(*a)?;
-                s.final_obs = None;
-                if out.terminated || out.truncated {
-                    s.final_obs = Some(s.env.observation().values.clone());
-                    s.episode += n;
-                    s.env.reset_episode(seed, s.episode);
-                }
-                s.outcome = Some(out);
-                Ok(())
-            })
-            .collect();
-        results.into_iter().collect::<Result<(), _>>()?;
-        self.gather();
-        Ok(&self.obs)
-    }
-
-    fn gather(&mut self) {
-        let d = self.obs_dim;
-        for (i, s) in self.slots.iter().enumerate() {
-            self.obs[i * d..(i + 1) * d].copy_from_slice(&s.env.observation().values);
+        let keep = |e: &Env, _: &StepOutcome, k: &mut Vec<f32>| {
+            k.clear();
+            k.extend_from_slice(&e.observation().values);
+        };
+        if rayon::current_num_threads() == 1 {
+            // One thread: no parallel iterator's bookkeeping.
+            let rows = self.obs.chunks_mut(self.obs_dim.max(1));
+            self.copies.step_serial(actions, rows, keep, write_values)?;
+        } else {
+            let rows = self.obs.par_chunks_mut(self.obs_dim.max(1));
+            self.copies.step(actions, rows, keep, write_values)?;
         }
+        Ok(&self.obs)
     }
 
     /// Observations, row-major (copy-major): `len() × observation_dim()`.
@@ -129,30 +111,29 @@ impl VecEnv {
 
     /// The last step's outcome of copy `i` (`None` right after reset).
     pub fn outcome(&self, i: usize) -> Option<&StepOutcome> {
-        self.slots[i].outcome.as_ref()
+        self.copies.slot(i).outcome.as_ref()
     }
 
     /// The last step's info of copy `i`.
     pub fn info(&self, i: usize) -> &StepInfo {
-        self.slots[i]
-            .outcome
-            .as_ref()
-            .map_or(self.slots[i].env.info(), |o| &o.info)
+        let s = self.copies.slot(i);
+        s.outcome.as_ref().map_or(s.env.info(), |o| &o.info)
     }
 
     /// If copy `i`'s last step ended an episode, its final observation.
     pub fn final_observation(&self, i: usize) -> Option<&[f32]> {
-        self.slots[i].final_obs.as_deref()
+        let s = self.copies.slot(i);
+        s.ended.then_some(&s.kept[..])
     }
 
     /// The episode index copy `i` is playing.
     pub fn episode(&self, i: usize) -> u64 {
-        self.slots[i].episode
+        self.copies.slot(i).episode
     }
 
     /// Copy `i` itself (for rendering).
     pub fn env(&self, i: usize) -> &Env {
-        &self.slots[i].env
+        &self.copies.slot(i).env
     }
 }
 

@@ -430,7 +430,8 @@ fn ser_nullable<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
     }
 }
 
-fn de_nullable<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
+/// `null` (how a non-finite number is written) as NaN.
+pub(crate) fn de_nullable<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
     Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 

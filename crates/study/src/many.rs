@@ -1,12 +1,18 @@
 //! The study at many master seeds: one full study per seed (`OUT/seed-S/`), then, per scenario
 //! and claim, at how many seeds it holds, and every metric's mean and 95 % interval across
-//! seeds (`OUT/summary.md`, `OUT/summary.json`).
+//! seeds (`OUT/summary.md`, `OUT/summary.json`). The same summary is made of finished studies'
+//! `results.json` files (`nearmiss summarize`), e.g. of one study per (seed, scenario) run as
+//! separate tasks: every purpose's seed is a hash of (master seed, purpose, scenario, index),
+//! so a scenario's study does not depend on which other scenarios ran beside it.
 
-use crate::claims::{spread, tally, Spread, Verdict, VerdictCounts};
-use crate::config::StudyConfig;
-use crate::pipeline::{io, run_study, ScenarioOutcome, StudyError, StudyEvent, StudyOutcome};
+use crate::claims::de_nullable;
+use crate::claims::{spread, tally, Claim, Spread, Verdict, VerdictCounts};
+use crate::config::{StudyConfig, METHODS};
+use crate::modes::ModeCheck;
+use crate::pipeline::{io, run_study, StudyError, StudyEvent, StudyOutcome};
 use crate::report::{mode_checks, verdict_mark};
 use serde::Serialize;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -80,98 +86,344 @@ pub struct SeedsSummary {
     pub scenarios: Vec<ScenarioAcrossSeeds>,
 }
 
-/// Summarises one study per seed (the same scenarios in each).
-pub fn summarise(seeds: &[u64], outcomes: &[StudyOutcome]) -> SeedsSummary {
-    let mut scenarios = Vec::new();
-    if let Some(first) = outcomes.first() {
-        for (k, s0) in first.scenarios.iter().enumerate() {
-            fn at<'o>(o: &'o StudyOutcome, k: usize, name: &str) -> Option<&'o ScenarioOutcome> {
-                o.scenarios.get(k).filter(|s| s.name == name)
-            }
-            let at = |o| at(o, k, &s0.name);
-            let claims = s0
-                .claims
+/// A method's metrics as the summary uses them (non-finite ones are `null` in JSON).
+#[derive(Clone, Copy, Debug, serde::Deserialize)]
+pub struct MethodMetrics {
+    /// Mean episode reward.
+    #[serde(deserialize_with = "de_nullable")]
+    pub reward_mean: f64,
+    /// Collisions over difficult episodes.
+    #[serde(deserialize_with = "de_nullable")]
+    pub collision_rate: f64,
+    /// Mean completion time, seconds.
+    #[serde(deserialize_with = "de_nullable")]
+    pub completion_time_mean: f64,
+    /// Episodes that reached the destination, over all.
+    #[serde(deserialize_with = "de_nullable")]
+    pub success_rate: f64,
+}
+
+/// What the multi-seed summary needs of one scenario of one study: taken from a study just run
+/// ([`StudyRecord::of`]) or read back from its `results.json` ([`StudyRecord::load`]).
+#[derive(Clone, Debug)]
+pub struct ScenarioRecord {
+    /// Scenario name.
+    pub name: String,
+    /// Every method's metrics, in the study's method order.
+    pub methods: Vec<(String, MethodMetrics)>,
+    /// The claims, checked.
+    pub claims: Vec<Claim>,
+    /// The learned modes against their experts.
+    pub modes: Vec<ModeCheck>,
+}
+
+/// One study (one master seed), as the summary sees it.
+#[derive(Clone, Debug)]
+pub struct StudyRecord {
+    /// The master seed.
+    pub seed: u64,
+    /// Per scenario, in the study's order.
+    pub scenarios: Vec<ScenarioRecord>,
+    /// Wall time, seconds.
+    pub seconds: f64,
+    /// The study's configuration.
+    pub config: StudyConfig,
+}
+
+/// The `results.json` fields a record is read from.
+#[derive(serde::Deserialize)]
+struct ResultsFile {
+    scenarios: BTreeMap<String, BTreeMap<String, MethodMetrics>>,
+    #[serde(default)]
+    modes: BTreeMap<String, Vec<ModeCheck>>,
+    claims: BTreeMap<String, Vec<Claim>>,
+    seed: u64,
+    config: StudyConfig,
+    seconds: f64,
+}
+
+impl StudyRecord {
+    /// The record of a study just run.
+    pub fn of(config: &StudyConfig, outcome: &StudyOutcome) -> Self {
+        Self {
+            seed: config.seed,
+            scenarios: outcome
+                .scenarios
                 .iter()
-                .enumerate()
-                .map(|(ci, c)| {
-                    let verdicts: Vec<Verdict> = outcomes
+                .map(|s| ScenarioRecord {
+                    name: s.name.clone(),
+                    methods: s
+                        .results
                         .iter()
-                        .map(|o| {
-                            at(o)
-                                .and_then(|s| s.claims.get(ci))
-                                .map_or(Verdict::Missing, |c| c.verdict)
+                        .map(|r| {
+                            (
+                                r.name.clone(),
+                                MethodMetrics {
+                                    reward_mean: r.metrics.reward_mean,
+                                    collision_rate: r.metrics.collision_rate,
+                                    completion_time_mean: r.metrics.completion_time_mean,
+                                    success_rate: r.metrics.success_rate,
+                                },
+                            )
                         })
-                        .collect();
-                    ClaimAcrossSeeds {
-                        id: c.id.clone(),
-                        claim: c.claim.clone(),
-                        counts: tally(&verdicts),
-                        verdicts,
-                    }
+                        .collect(),
+                    claims: s.claims.clone(),
+                    modes: mode_checks(s),
                 })
-                .collect();
-            let methods = s0
-                .results
-                .iter()
-                .map(|r| {
-                    let values = |f: &dyn Fn(&nearmiss_scenarios::Metrics) -> f64| {
-                        let v: Vec<f64> = outcomes
-                            .iter()
-                            .filter_map(|o| {
-                                at(o)?
-                                    .results
-                                    .iter()
-                                    .find(|x| x.name == r.name)
-                                    .map(|x| f(&x.metrics))
-                            })
-                            .collect();
-                        spread(&v)
-                    };
-                    MethodAcrossSeeds {
-                        method: r.name.clone(),
-                        reward_mean: values(&|m| m.reward_mean),
-                        collision_rate: values(&|m| m.collision_rate),
-                        completion_time_mean: values(&|m| m.completion_time_mean),
-                        success_rate: values(&|m| m.success_rate),
-                    }
-                })
-                .collect();
-            let modes = s0
-                .modes
-                .iter()
-                .map(|m| {
-                    let checks: Vec<_> = outcomes
-                        .iter()
-                        .filter_map(|o| mode_checks(at(o)?).into_iter().find(|c| &c.mode == m))
-                        .collect();
-                    ModeAcrossSeeds {
-                        mode: m.clone(),
-                        within_bounds: checks.iter().filter(|c| c.within_bounds).count(),
-                        collision_delta_pp: spread(
-                            &checks
-                                .iter()
-                                .map(|c| c.collision_delta_pp)
-                                .collect::<Vec<_>>(),
-                        ),
-                        time_delta_pct: spread(
-                            &checks.iter().map(|c| c.time_delta_pct).collect::<Vec<_>>(),
-                        ),
-                    }
-                })
-                .collect();
-            scenarios.push(ScenarioAcrossSeeds {
-                name: s0.name.clone(),
-                claims,
-                methods,
-                modes,
-            });
+                .collect(),
+            seconds: outcome.seconds,
+            config: config.clone(),
         }
     }
+
+    /// The record of a finished study, from its `results.json`.
+    pub fn load(path: &Path) -> Result<Self, StudyError> {
+        let bytes = std::fs::read(path).map_err(io(path))?;
+        let r: ResultsFile = serde_json::from_slice(&bytes).map_err(|e| {
+            StudyError::Output(format!(
+                "{}: not a study's results.json (line {}, column {}: {e})",
+                path.display(),
+                e.line(),
+                e.column()
+            ))
+        })?;
+        // The study's scenario order; its methods in the study's method order.
+        let scenarios = r
+            .config
+            .scenarios
+            .iter()
+            .map(|given| {
+                let name = r
+                    .scenarios
+                    .keys()
+                    .find(|k| {
+                        given == *k
+                            || Path::new(given)
+                                .file_stem()
+                                .is_some_and(|f| f == k.as_str())
+                    })
+                    .cloned()
+                    .ok_or_else(|| {
+                        StudyError::Output(format!(
+                            "{}: the study ran {given:?} but its results do not have it",
+                            path.display()
+                        ))
+                    })?;
+                let mut methods: Vec<(String, MethodMetrics)> = r.scenarios[&name]
+                    .iter()
+                    .map(|(m, v)| (m.clone(), *v))
+                    .collect();
+                methods.sort_by_key(|(m, _)| {
+                    METHODS.iter().position(|x| x == m).unwrap_or(METHODS.len())
+                });
+                Ok(ScenarioRecord {
+                    claims: r.claims.get(&name).cloned().unwrap_or_default(),
+                    modes: r.modes.get(&name).cloned().unwrap_or_default(),
+                    methods,
+                    name,
+                })
+            })
+            .collect::<Result<_, StudyError>>()?;
+        Ok(Self {
+            seed: r.seed,
+            scenarios,
+            seconds: r.seconds,
+            config: r.config,
+        })
+    }
+}
+
+/// The configuration without what differs between the parts of one multi-seed study (the
+/// seed, the scenarios and their recorded seeds).
+fn preset_of(c: &StudyConfig) -> StudyConfig {
+    StudyConfig {
+        seed: 0,
+        scenarios: Vec::new(),
+        seeds: BTreeMap::new(),
+        ..c.clone()
+    }
+}
+
+/// Joins studies run per (seed, scenario) — e.g. by `python -m nearmiss.sweep` — into one
+/// record per seed, in ascending seed order, scenarios in the order first seen. Refused: parts
+/// made with different presets or flags, and a scenario given twice at one seed.
+pub fn merge_records(parts: Vec<(PathBuf, StudyRecord)>) -> Result<Vec<StudyRecord>, StudyError> {
+    let Some((first_path, first)) = parts.first() else {
+        return Err(StudyError::Output("no results to summarise".into()));
+    };
+    let preset = preset_of(&first.config);
+    let first_path = first_path.clone();
+    let mut by_seed: BTreeMap<u64, (StudyRecord, Vec<PathBuf>)> = BTreeMap::new();
+    for (path, part) in parts {
+        if preset_of(&part.config) != preset {
+            return Err(StudyError::Output(format!(
+                "{} was made with another preset or other flags than {}; a summary joins studies \
+                 that differ only in seed and scenarios",
+                path.display(),
+                first_path.display()
+            )));
+        }
+        match by_seed.get_mut(&part.seed) {
+            None => {
+                by_seed.insert(part.seed, (part, vec![path]));
+            }
+            Some((acc, paths)) => {
+                for s in part.scenarios {
+                    if let Some(k) = acc.scenarios.iter().position(|x| x.name == s.name) {
+                        return Err(StudyError::Output(format!(
+                            "seed {}: {} is in both {} and {}",
+                            acc.seed,
+                            s.name,
+                            paths[k.min(paths.len() - 1)].display(),
+                            path.display()
+                        )));
+                    }
+                    acc.config.scenarios.push(s.name.clone());
+                    acc.scenarios.push(s);
+                }
+                acc.seconds += part.seconds;
+                paths.push(path);
+            }
+        }
+    }
+    // Every seed lists the scenarios in one order: the order they were first seen.
+    let mut order: Vec<String> = Vec::new();
+    for (r, _) in by_seed.values() {
+        for s in &r.scenarios {
+            if !order.contains(&s.name) {
+                order.push(s.name.clone());
+            }
+        }
+    }
+    Ok(by_seed
+        .into_values()
+        .map(|(mut r, _)| {
+            r.scenarios
+                .sort_by_key(|s| order.iter().position(|o| *o == s.name));
+            r
+        })
+        .collect())
+}
+
+/// Summarises one study per seed. The first study's scenarios, methods and modes set the
+/// rows; a scenario or claim missing at a seed counts as "missing" there.
+pub fn summarise(records: &[StudyRecord]) -> SeedsSummary {
+    let mut names: Vec<&str> = Vec::new();
+    for r in records {
+        for s in &r.scenarios {
+            if !names.contains(&s.name.as_str()) {
+                names.push(&s.name);
+            }
+        }
+    }
+    let mut scenarios = Vec::new();
+    for name in names {
+        fn find<'r>(r: &'r StudyRecord, name: &str) -> Option<&'r ScenarioRecord> {
+            r.scenarios.iter().find(|s| s.name == name)
+        }
+        let at = |r| find(r, name);
+        let Some(s0) = records.iter().find_map(&at) else {
+            continue;
+        };
+        let claims = s0
+            .claims
+            .iter()
+            .map(|c| {
+                let verdicts: Vec<Verdict> = records
+                    .iter()
+                    .map(|r| {
+                        at(r)
+                            .and_then(|s| s.claims.iter().find(|x| x.id == c.id))
+                            .map_or(Verdict::Missing, |c| c.verdict)
+                    })
+                    .collect();
+                ClaimAcrossSeeds {
+                    id: c.id.clone(),
+                    claim: c.claim.clone(),
+                    counts: tally(&verdicts),
+                    verdicts,
+                }
+            })
+            .collect();
+        let methods = s0
+            .methods
+            .iter()
+            .map(|(method, _)| {
+                let values = |f: &dyn Fn(&MethodMetrics) -> f64| {
+                    let v: Vec<f64> = records
+                        .iter()
+                        .filter_map(|r| {
+                            at(r)?
+                                .methods
+                                .iter()
+                                .find(|(m, _)| m == method)
+                                .map(|(_, x)| f(x))
+                        })
+                        .collect();
+                    spread(&v)
+                };
+                MethodAcrossSeeds {
+                    method: method.clone(),
+                    reward_mean: values(&|m| m.reward_mean),
+                    collision_rate: values(&|m| m.collision_rate),
+                    completion_time_mean: values(&|m| m.completion_time_mean),
+                    success_rate: values(&|m| m.success_rate),
+                }
+            })
+            .collect();
+        let modes = s0
+            .modes
+            .iter()
+            .map(|m0| {
+                let checks: Vec<&ModeCheck> = records
+                    .iter()
+                    .filter_map(|r| at(r)?.modes.iter().find(|c| c.mode == m0.mode))
+                    .collect();
+                ModeAcrossSeeds {
+                    mode: m0.mode.clone(),
+                    within_bounds: checks.iter().filter(|c| c.within_bounds).count(),
+                    collision_delta_pp: spread(
+                        &checks
+                            .iter()
+                            .map(|c| c.collision_delta_pp)
+                            .collect::<Vec<_>>(),
+                    ),
+                    time_delta_pct: spread(
+                        &checks.iter().map(|c| c.time_delta_pct).collect::<Vec<_>>(),
+                    ),
+                }
+            })
+            .collect();
+        scenarios.push(ScenarioAcrossSeeds {
+            name: name.to_string(),
+            claims,
+            methods,
+            modes,
+        });
+    }
     SeedsSummary {
-        seeds: seeds.to_vec(),
-        seconds: outcomes.iter().map(|o| o.seconds).collect(),
+        seeds: records.iter().map(|r| r.seed).collect(),
+        seconds: records.iter().map(|r| r.seconds).collect(),
         scenarios,
     }
+}
+
+/// Writes `out/summary.json` and `out/summary.md` of `records`.
+pub fn write_summary(
+    out: &Path,
+    config: &StudyConfig,
+    records: &[StudyRecord],
+) -> Result<SeedsSummary, StudyError> {
+    let summary = summarise(records);
+    nearmiss_output::write(
+        &out.join("summary.json"),
+        &serde_json::to_vec_pretty(&summary).unwrap_or_default(),
+    )?;
+    nearmiss_output::write(
+        &out.join("summary.md"),
+        summary_markdown(config, &summary).as_bytes(),
+    )?;
+    Ok(summary)
 }
 
 fn fmt_spread(s: &Spread, scale: f64, p: usize) -> String {
@@ -310,7 +562,7 @@ pub fn run_seeds(
             &serde_json::to_vec_pretty(&manifest).unwrap_or_default(),
         )?;
     }
-    let mut outcomes = Vec::new();
+    let mut records = Vec::new();
     for (i, &seed) in seeds.iter().enumerate() {
         let config = StudyConfig {
             seed,
@@ -318,18 +570,9 @@ pub fn run_seeds(
         };
         let dir = seed_dir(out, seed);
         let resume_this = resume && dir.join("config.json").exists();
-        outcomes.push(run_study(&dir, &config, resume_this, &mut |e| {
-            on_event(i, e)
-        })?);
+        let outcome = run_study(&dir, &config, resume_this, &mut |e| on_event(i, e))?;
+        records.push(StudyRecord::of(&config, &outcome));
     }
-    let summary = summarise(seeds, &outcomes);
-    nearmiss_output::write(
-        &out.join("summary.json"),
-        &serde_json::to_vec_pretty(&summary).unwrap_or_default(),
-    )?;
-    nearmiss_output::write(
-        &out.join("summary.md"),
-        summary_markdown(base, &summary).as_bytes(),
-    )?;
+    let summary = write_summary(out, base, &records)?;
     Ok((summary, start.elapsed().as_secs_f64()))
 }

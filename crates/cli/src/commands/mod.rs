@@ -12,6 +12,7 @@ pub mod run;
 pub mod scenarios;
 pub mod serve;
 pub mod stress;
+pub mod summarize;
 pub mod survey;
 pub mod train_hl;
 pub mod train_il;

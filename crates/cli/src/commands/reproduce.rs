@@ -4,7 +4,7 @@ use crate::commands::run::load_scenario;
 use crate::user_bail;
 use anyhow::Result;
 use nearmiss_study::claims::Verdict;
-use nearmiss_study::many::{run_seeds, seed_dir};
+use nearmiss_study::many::{run_seeds, seed_dir, SeedsSummary};
 use nearmiss_study::pipeline::{stage_count, StudyOutcome};
 use nearmiss_study::report::{mode_checks, verdict_mark};
 use nearmiss_study::{run_study, StudyConfig, StudyEvent, PAPER_SCENARIOS};
@@ -171,21 +171,7 @@ pub fn run(args: Args) -> Result<()> {
         let done = run_seeds(&args.out, &config, seeds, args.resume, &mut on_event);
         bar.finish_and_clear();
         let (summary, seconds) = done?;
-        println!(
-            "{} preset · {} seeds · {} scenarios · {:.1} s",
-            config.preset,
-            seeds.len(),
-            config.scenarios.len(),
-            seconds
-        );
-        for s in &summary.scenarios {
-            let line: Vec<String> = s
-                .claims
-                .iter()
-                .map(|c| format!("{} {}/{}", c.id, c.counts.holds, seeds.len()))
-                .collect();
-            println!("  {:17} holds: {}", s.name, line.join(", "));
-        }
+        print_summary(&config, &summary, seconds);
         for &seed in seeds {
             println!(
                 "  wrote {}",
@@ -203,6 +189,25 @@ pub fn run(args: Args) -> Result<()> {
     println!("  wrote {}", args.out.join("report.md").display());
     println!("  wrote {}", args.out.join("results.json").display());
     Ok(())
+}
+
+/// The multi-seed summary's first lines: per scenario, at how many seeds each claim holds.
+pub fn print_summary(config: &StudyConfig, summary: &SeedsSummary, seconds: f64) {
+    let k = summary.seeds.len();
+    println!(
+        "{} preset · {k} seeds · {} scenarios · {:.1} s",
+        config.preset,
+        summary.scenarios.len(),
+        seconds
+    );
+    for s in &summary.scenarios {
+        let line: Vec<String> = s
+            .claims
+            .iter()
+            .map(|c| format!("{} {}/{k}", c.id, c.counts.holds))
+            .collect();
+        println!("  {:17} holds: {}", s.name, line.join(", "));
+    }
 }
 
 fn print_outcome(config: &StudyConfig, outcome: &StudyOutcome) {
