@@ -60,10 +60,10 @@ time "${rpip[@]}" install --quiet -r python/requirements-rllib.txt
 time "${rpip[@]}" install --quiet --force-reinstall --no-deps ./python
 gym_version='import gymnasium; print(gymnasium.__version__)'
 echo "gymnasium $("$rllib_venv/bin/python" -c "$gym_version") here, $("$venv/bin/python" -c "$gym_version") in the main venv"
-# The RLlib example and the Ray sweep on a local Ray instance; the environments' and vector
-# environments' tests again under this gymnasium.
+# The RLlib example and the Ray sweep on a local Ray instance, and the rest of the suite again
+# under this gymnasium (but stable-baselines3's tests: it is not installed here).
 RAY_USAGE_STATS_ENABLED=0 NEARMISS_BIN=target/release/nearmiss "$rllib_venv/bin/pytest" -q \
-    python/tests/test_rllib.py python/tests/test_sweep.py python/tests/test_envs.py python/tests/test_vector.py
+    python/tests --ignore=python/tests/test_sb3.py
 
 echo "== Python wheel: one abi3 wheel, installed into a fresh venv without a Rust toolchain"
 NEARMISS_PYTHON="$venv/bin/python" bash python/check_wheel.sh

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 import os
 from collections.abc import Sequence
 from typing import Any, Union
@@ -246,13 +247,17 @@ def image_space(kind: str, shape: tuple[int, int, int], dtype: str) -> spaces.Bo
     return spaces.Box(low=0, high=255, shape=tuple(shape), dtype=np.uint8)
 
 
+# Gymnasium 1.4 added ``Dict(..., sort_keys=...)``; before, ``Dict(spaces, seed, **kwargs)``
+# takes an unknown keyword as one more space (and keeps a sequence of pairs in its order).
+_DICT_SORTS_KEYS = "sort_keys" in inspect.signature(spaces.Dict.__init__).parameters
+
+
 def ordered_dict_space(items: Sequence[tuple[str, spaces.Space]]) -> spaces.Dict:
     """A ``Dict`` space with its keys in the given order (Gymnasium sorts a mapping's keys
     unless told not to; a sequence of pairs keeps its order)."""
-    try:
+    if _DICT_SORTS_KEYS:
         return spaces.Dict(items, sort_keys=False)
-    except TypeError:  # Gymnasium before 1.2 has no sort_keys (and keeps a sequence's order)
-        return spaces.Dict(items)
+    return spaces.Dict(items)
 
 
 def observation_space(scenario: _nearmiss.Scenario) -> spaces.Box | spaces.Dict:
