@@ -139,13 +139,7 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
         keep: impl Fn(&E, &E::Outcome, &mut K) + Sync + Send,
         write: impl Fn(&Slot<E, K>, R) + Sync + Send,
     ) -> Result<(), E::Error> {
-        assert_eq!(
-            actions.len(),
-            self.slots.len(),
-            "one action per environment"
-        );
-        assert_eq!(rows.len(), self.slots.len(), "one row per environment");
-        let (seed, n) = (self.master_seed, self.slots.len() as u64);
+        let (seed, n) = self.checked(actions.len(), rows.len());
         self.slots
             .par_iter_mut()
             .zip(actions.par_iter())
@@ -164,17 +158,20 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
         keep: impl Fn(&E, &E::Outcome, &mut K),
         write: impl Fn(&Slot<E, K>, R),
     ) -> Result<(), E::Error> {
-        assert_eq!(
-            actions.len(),
-            self.slots.len(),
-            "one action per environment"
-        );
-        assert_eq!(rows.len(), self.slots.len(), "one row per environment");
-        let (seed, n) = (self.master_seed, self.slots.len() as u64);
+        let (seed, n) = self.checked(actions.len(), rows.len());
         for ((s, a), row) in self.slots.iter_mut().zip(actions).zip(rows) {
             s.advance(*a, seed, n, &keep, &write, row);
         }
         self.first_error()
+    }
+
+    /// The master seed and the number of copies, after checking one action and one row per
+    /// copy.
+    fn checked(&self, actions: usize, rows: usize) -> (u64, u64) {
+        let n = self.slots.len();
+        assert_eq!(actions, n, "one action per environment");
+        assert_eq!(rows, n, "one row per environment");
+        (self.master_seed, n as u64)
     }
 
     fn first_error(&mut self) -> Result<(), E::Error> {
