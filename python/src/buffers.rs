@@ -73,19 +73,31 @@ impl InfoPtrs {
         }
     }
 
+    /// Sets entry `i` of every column from `info` (zeros for `None`: an absent entry).
+    ///
     /// # Safety
     /// As [`Ptr::set`].
     pub unsafe fn set(&self, i: usize, info: Option<&StepInfo>, episode: i64, lls: u32) {
-        let zero = info.is_none();
-        let info = info.copied();
-        self.collision.set(i, info.is_some_and(|f| f.collision));
-        self.destination.set(i, info.is_some_and(|f| f.destination));
-        self.off_map.set(i, info.is_some_and(|f| f.off_map));
-        self.ado_visible.set(i, info.is_some_and(|f| f.ado_visible));
-        self.t.set(i, info.map_or(0.0, |f| f.t));
-        self.episode.set(i, if zero { 0 } else { episode });
+        let (collision, destination, off_map, ado_visible, t, episode, lls) = match info {
+            Some(f) => (
+                f.collision,
+                f.destination,
+                f.off_map,
+                f.ado_visible,
+                f.t,
+                episode,
+                i64::from(lls),
+            ),
+            None => (false, false, false, false, 0.0, 0, 0),
+        };
+        self.collision.set(i, collision);
+        self.destination.set(i, destination);
+        self.off_map.set(i, off_map);
+        self.ado_visible.set(i, ado_visible);
+        self.t.set(i, t);
+        self.episode.set(i, episode);
         if let Some(p) = self.low_level_steps {
-            p.set(i, if zero { 0 } else { i64::from(lls) });
+            p.set(i, lls);
         }
     }
 }

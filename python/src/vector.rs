@@ -195,8 +195,6 @@ impl<E: PyCopy> VectorCore<E> {
             unsafe {
                 p.finals.set(i, None, 0, 0);
                 p.finals.set_masks(i, false);
-                p.done[0].set(i, false);
-                p.done[1].set(i, false);
             }
         }
         self.out.had_final.clear();
@@ -240,6 +238,10 @@ impl<E: PyCopy> VectorCore<E> {
                 p.truncs.set(i, trunc);
                 p.infos
                     .set(i, Some(s.env.info()), episode_i64(s.episode), lls);
+                // The done masks, contiguous, are also how the serial part below finds the
+                // copies that ended without reading every (large) copy.
+                p.done[0].set(i, s.ended);
+                p.done[1].set(i, s.ended);
             }
         };
         let r = py.detach(|| {
@@ -276,18 +278,16 @@ impl<E: PyCopy> VectorCore<E> {
         let p = self.out.ptrs(py);
         let copies = self.copies.get_mut().unwrap_or_else(|e| e.into_inner());
         let fo = self.out.final_obs.bind(py);
-        for (i, s) in copies.slots().iter().enumerate() {
-            if !s.ended {
-                continue;
-            }
+        // SAFETY: the GIL is held and the array is ours; nothing writes it meanwhile.
+        let ended = unsafe { done.as_slice() }.expect("contiguous");
+        for i in (0..ended.len()).filter(|&i| ended[i]) {
+            let s = copies.slot(i);
             // SAFETY: the GIL is held, the arrays are ours and no other thread writes them.
             unsafe {
                 let k = &s.kept;
                 let episode = episode_i64(s.episode.wrapping_sub(n));
                 p.finals.set(i, k.info.as_ref(), episode, k.low_level_steps);
                 p.finals.set_masks(i, true);
-                p.done[0].set(i, true);
-                p.done[1].set(i, true);
             }
             let obs = guard("step", || s.kept.obs.to_py(py, spec))?;
             // SAFETY: the GIL is held and the array is ours.
