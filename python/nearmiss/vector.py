@@ -164,8 +164,8 @@ class LowLevelVectorEnv(_NearMissVectorEnv):
         num_threads: threads to step with; ``None`` for one per core.
         autoreset_mode: only ``AutoresetMode.SAME_STEP`` (the default).
         normalize_actions: actions in ``[-1, 1]²``, as for :class:`nearmiss.LowLevelEnv`.
-        copy: return fresh arrays from every ``step`` and ``reset`` instead of the env's own
-            buffers (which are valid until the next call; see the module's documentation).
+        copy: return fresh arrays from every ``step`` instead of the env's own buffers (which
+            are valid until the next call; see the module's documentation).
 
     ``step(actions)`` takes a float array of shape ``(num_envs, 2)``.
     """
