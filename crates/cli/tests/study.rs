@@ -341,5 +341,27 @@ fn merge_trains_its_coil_network_on_noise_injected_demonstrations_too() {
         il.len() == 2 && il.iter().all(|p| !p.contains("noisy-")),
         "{il:?}"
     );
+    // Three CoIL restarts, judged on the selection episodes; the kept one is `coil`.
+    let selection = json(&out.join("merge/models/coil-selection.json"));
+    let runs = selection["runs"].as_array().unwrap();
+    assert_eq!(runs.len(), 3, "{selection}");
+    let config = json(&out.join("config.json"));
+    assert_eq!(
+        selection["selection_seed"], config["seeds"]["merge"]["selection[0]"],
+        "{selection}"
+    );
+    let kept = selection["kept"].as_str().unwrap();
+    let weights = |dir: &str| {
+        std::fs::read(out.join(format!("merge/models/{dir}/model.safetensors"))).unwrap()
+    };
+    assert_eq!(weights("coil"), weights(kept));
+    assert_ne!(weights("coil-run0"), weights("coil-run1"));
+    let distances: Vec<f64> = runs
+        .iter()
+        .map(|r| r["distance"].as_f64().unwrap_or(f64::INFINITY))
+        .collect();
+    let best = distances.iter().copied().fold(f64::INFINITY, f64::min);
+    let k: usize = kept.trim_start_matches("coil-run").parse().unwrap();
+    assert_eq!(distances[k], best, "{selection}");
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -1,6 +1,6 @@
 //! Ado-car behaviours: how the other vehicles drive. They see the true state of the world.
 
-use crate::rng::{uniform, Rng};
+use crate::rng::{uniform, StepRng};
 use crate::route::pure_pursuit;
 use crate::spec::{AdoPolicySpec, Interval};
 use nearmiss_sim::geometry::Point;
@@ -51,7 +51,7 @@ impl AdoController {
     }
 
     /// The control for this step, given the vehicle itself and the ego.
-    pub fn act(&mut self, me: &Entity, ego: &Entity, dt: f64, rng: &mut Rng) -> Control {
+    pub fn act(&mut self, me: &Entity, ego: &Entity, dt: f64, rng: &mut StepRng) -> Control {
         let v = me.speed();
         match &self.spec {
             AdoPolicySpec::Cruise => Control::new(0.0, HOLD),

@@ -1,12 +1,12 @@
 //! Seeded randomness. One master seed per run; an episode is named by (master seed, scenario,
-//! episode index), and every random process of the episode draws from its own ChaCha8 stream
-//! keyed by that name and the process — never from thread order — so results are identical
+//! episode index), and every random process of the episode draws from its own stream keyed by
+//! that name and the process (ChaCha8 for the draws of a reset, SplitMix64 per step) — never from thread order — so results are identical
 //! for any thread count.
 //!
 //! **Common random numbers.** Each process of an episode (the setting, the ego's initial state,
 //! each vehicle's initial state, each ado policy, each vehicle's observation noise, the ego
 //! policy's own draws, …) has its own stream ([`Process`]), and the processes that draw per
-//! step ([`StepStream`]) start every step at a fixed position of their stream. So what one
+//! step ([`StepStream`]) draw from a generator seeded by (stream, step). So what one
 //! process draws never shifts another, and a process draws the same numbers at step `s`
 //! whether or not it drew at earlier steps: two ego policies driving episode `k` meet the
 //! same ado behaviour and the same observation noise at every step they both live through
@@ -16,6 +16,7 @@ use crate::spec::{Interval, NoiseDistribution, NoiseSpec};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
+use rand_xoshiro::SplitMix64;
 
 /// The generator used everywhere: ChaCha8, portable and reproducible.
 pub type Rng = ChaCha8Rng;
@@ -119,32 +120,50 @@ impl EpisodeKey {
 
     /// The per-step generator of `process` in this episode.
     pub fn step_stream(&self, process: Process) -> StepStream {
-        StepStream {
-            rng: self.stream(process),
-            step: 0,
+        let mut words = [0u64; 5];
+        for (w, chunk) in words.iter_mut().zip(self.seed.chunks_exact(8)) {
+            *w = u64::from_le_bytes(chunk.try_into().expect("8-byte chunk"));
         }
+        words[4] = process.stream();
+        StepStream::new(hash_words(&words))
     }
 }
 
-/// 32-bit words of a [`StepStream`] reserved for each step (a step's draws beyond them would
-/// read into the next step's; no process here draws more than a few dozen).
-pub const WORDS_PER_STEP: u128 = 1024;
+/// The generator of one step of a [`StepStream`]: SplitMix64, seeded afresh at every step.
+pub type StepRng = SplitMix64;
 
-/// A process that draws per step: at each step it starts from that step's fixed position in
-/// its stream, so its draws at step `s` do not depend on how many it made before.
+/// A process that draws per step: at each step it draws from a generator seeded by a hash of
+/// (stream key, step), so its draws at step `s` do not depend on how many it made before.
+///
+/// Why not a position in a ChaCha8 stream: repositioning ChaCha8 regenerates a 256-byte block
+/// to use a few words of it, which cost about a fifth of a whole environment step.
 #[derive(Clone, Debug)]
 pub struct StepStream {
-    rng: Rng,
+    key: u64,
     step: u64,
+    rng: StepRng,
 }
 
 impl StepStream {
-    /// The generator positioned for `step` (repositioned on the first draw of a new step; later
-    /// draws of the same step continue from there).
+    fn new(key: u64) -> Self {
+        Self {
+            key,
+            step: 0,
+            rng: Self::seeded(key, 0),
+        }
+    }
+
     #[inline]
-    pub fn at(&mut self, step: u64) -> &mut Rng {
+    fn seeded(key: u64, step: u64) -> StepRng {
+        StepRng::seed_from_u64(mix64(key ^ mix64(step)))
+    }
+
+    /// The generator for `step` (seeded on the first draw of a new step; later draws of the
+    /// same step continue from there).
+    #[inline]
+    pub fn at(&mut self, step: u64) -> &mut StepRng {
         if self.step != step {
-            self.rng.set_word_pos(u128::from(step) * WORDS_PER_STEP);
+            self.rng = Self::seeded(self.key, step);
             self.step = step;
         }
         &mut self.rng
@@ -158,7 +177,7 @@ pub fn episode_rng(master: u64, scenario: &str, episode: u64, process: Process) 
 
 /// A uniform draw from [lo, hi]; never panics (a degenerate interval gives lo).
 #[inline]
-pub fn uniform(rng: &mut Rng, iv: Interval) -> f64 {
+pub fn uniform<R: RngExt + ?Sized>(rng: &mut R, iv: Interval) -> f64 {
     if iv.hi > iv.lo {
         iv.lo + (iv.hi - iv.lo) * rng.random::<f64>()
     } else {
@@ -168,7 +187,7 @@ pub fn uniform(rng: &mut Rng, iv: Interval) -> f64 {
 
 /// One draw of observation noise.
 #[inline]
-pub fn noise(rng: &mut Rng, spec: &NoiseSpec) -> f64 {
+pub fn noise<R: RngExt + ?Sized>(rng: &mut R, spec: &NoiseSpec) -> f64 {
     let size = spec.size.get();
     if size == 0.0 {
         return 0.0;

@@ -18,12 +18,16 @@ pub enum Purpose {
     NoisyDemonstrations,
     /// DAgger data: index = round · 2^16 + mode.
     Dagger,
-    /// The branched CoIL network's initialisation, shuffling and validation split.
+    /// The branched CoIL network's initialisation, shuffling and validation split: index =
+    /// [`coil_index`] of (DAgger round, restart).
     CoilTraining,
     /// The plain IL network's.
     IlTraining,
     /// PPO: its environments' episodes, initialisation and action sampling.
     Ppo,
+    /// The episodes on which the CoIL restarts' learned modes are compared with their experts,
+    /// to keep the closest network (training-side: the evaluation never meets them).
+    Selection,
     /// The held-out evaluation episodes.
     Evaluation,
     /// The completion-rate curve's runs.
@@ -35,13 +39,14 @@ pub enum Purpose {
 
 impl Purpose {
     /// Every purpose, in a fixed order.
-    pub const ALL: [Purpose; 9] = [
+    pub const ALL: [Purpose; 10] = [
         Purpose::Demonstrations,
         Purpose::NoisyDemonstrations,
         Purpose::Dagger,
         Purpose::CoilTraining,
         Purpose::IlTraining,
         Purpose::Ppo,
+        Purpose::Selection,
         Purpose::Evaluation,
         Purpose::Completion,
         Purpose::HumanDemonstrations,
@@ -56,6 +61,7 @@ impl Purpose {
             Purpose::CoilTraining => "coil-training",
             Purpose::IlTraining => "il-training",
             Purpose::Ppo => "ppo",
+            Purpose::Selection => "selection",
             Purpose::Evaluation => "evaluation",
             Purpose::Completion => "completion",
             Purpose::HumanDemonstrations => "human-demonstrations",
@@ -77,6 +83,12 @@ pub fn human_index(person: &str, mode: usize) -> u64 {
 /// The DAgger index of `mode` in round `round`.
 pub fn dagger_index(round: u32, mode: usize) -> u64 {
     (u64::from(round) << 16) | mode as u64
+}
+
+/// The CoIL training index of restart `restart` in DAgger round `round` (restart 0 is the
+/// round itself, so a study without restarts keeps its seeds).
+pub fn coil_index(round: u32, restart: u32) -> u64 {
+    (u64::from(restart) << 16) | u64::from(round)
 }
 
 /// A run's seeds, all derived from its master seed.
@@ -102,9 +114,16 @@ impl SeedPlan {
         ])
     }
 
-    /// The seeds a study of `scenario` with `modes` modes and `dagger_rounds` rounds uses,
-    /// named `purpose[index]`, for its configuration file.
-    pub fn table(&self, scenario: &str, modes: usize, dagger_rounds: u32) -> BTreeMap<String, u64> {
+    /// The seeds a study of `scenario` with `modes` modes, `dagger_rounds` rounds and
+    /// `coil_restarts` CoIL trainings of the last round uses, named `purpose[index]`, for its
+    /// configuration file.
+    pub fn table(
+        &self,
+        scenario: &str,
+        modes: usize,
+        dagger_rounds: u32,
+        coil_restarts: u32,
+    ) -> BTreeMap<String, u64> {
         let mut t = BTreeMap::new();
         for p in Purpose::ALL {
             let indices: Vec<u64> = match p {
@@ -113,6 +132,10 @@ impl SeedPlan {
                 }
                 Purpose::Dagger => (1..=dagger_rounds)
                     .flat_map(|r| (0..modes).map(move |m| dagger_index(r, m)))
+                    .collect(),
+                Purpose::CoilTraining => (0..dagger_rounds)
+                    .map(|r| coil_index(r, 0))
+                    .chain((0..coil_restarts.max(1)).map(|k| coil_index(dagger_rounds, k)))
                     .collect(),
                 // Per person: not known to a study (a study given human data records the files).
                 Purpose::HumanDemonstrations => vec![],
@@ -132,6 +155,9 @@ impl SeedPlan {
             let found = match p {
                 Purpose::Dagger => (1..=16u32)
                     .flat_map(|r| (0..max_index as usize).map(move |m| dagger_index(r, m)))
+                    .find(|&i| self.seed(p, scenario, i) == seed),
+                Purpose::CoilTraining => (0..=16u32)
+                    .flat_map(|r| (0..max_index as u32).map(move |k| coil_index(r, k)))
                     .find(|&i| self.seed(p, scenario, i) == seed),
                 _ => (0..max_index).find(|&i| self.seed(p, scenario, i) == seed),
             };
@@ -154,7 +180,7 @@ mod tests {
         for master in [0u64, 1, 31337, u64::MAX] {
             let plan = SeedPlan::new(master);
             for s in ["cross-traffic", "merge"] {
-                for (name, seed) in plan.table(s, 3, 4) {
+                for (name, seed) in plan.table(s, 3, 4, 3) {
                     assert!(seen.insert(seed), "{master} {s} {name} repeats a seed");
                 }
             }

@@ -2,7 +2,7 @@
 
 use nearmiss_hreil::switcher::SwitcherConfig;
 use nearmiss_learn::TrainConfig;
-use nearmiss_scenarios::seeds::{dagger_index, Purpose, SeedPlan};
+use nearmiss_scenarios::seeds::{coil_index, dagger_index, Purpose, SeedPlan};
 use serde::{Deserialize, Serialize};
 use std::collections::BTreeMap;
 
@@ -67,6 +67,11 @@ pub struct StudyConfig {
     /// return over its last updates is kept.
     #[serde(default = "one")]
     pub switcher_restarts: u32,
+    /// CoIL trainings of the last round from different initialisations (`coil-training`
+    /// restarts), per scenario (absent: one). Each restart's learned modes drive the
+    /// `selection` episodes beside their experts; the network closest to the experts is kept.
+    #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
+    pub coil_restarts: BTreeMap<String, u32>,
     /// Human demonstrations used instead of the experts', per scenario and mode (`reproduce
     /// --human-demonstrations`); such a scenario has no noise injection and no DAgger.
     #[serde(default, skip_serializing_if = "BTreeMap::is_empty")]
@@ -85,6 +90,15 @@ impl StudyConfig {
     /// DAgger rounds for `scenario`.
     pub fn rounds(&self, scenario: &str) -> u32 {
         self.dagger_rounds.get(scenario).copied().unwrap_or(0)
+    }
+
+    /// CoIL trainings of `scenario`'s last round (at least one).
+    pub fn coil_restarts(&self, scenario: &str) -> u32 {
+        self.coil_restarts
+            .get(scenario)
+            .copied()
+            .unwrap_or(1)
+            .max(1)
     }
 
     /// The steering noise of `scenario`'s noise-injected demonstrations, if it has any.
@@ -119,8 +133,13 @@ impl StudyConfig {
 
     /// The CoIL training configuration for `scenario` (DAgger round `round`; 0 first).
     pub fn coil_training(&self, scenario: &str, round: u32) -> TrainConfig {
+        self.coil_restart(scenario, round, 0)
+    }
+
+    /// The CoIL training configuration of restart `restart` in round `round`.
+    pub fn coil_restart(&self, scenario: &str, round: u32, restart: u32) -> TrainConfig {
         TrainConfig {
-            seed: self.seed_of(Purpose::CoilTraining, scenario, u64::from(round)),
+            seed: self.seed_of(Purpose::CoilTraining, scenario, coil_index(round, restart)),
             ..self
                 .scenario_imitation
                 .get(scenario)
@@ -145,6 +164,11 @@ impl StudyConfig {
         }
     }
 
+    /// The seed of the episodes that choose among `scenario`'s CoIL restarts.
+    pub fn selection_seed(&self, scenario: &str) -> u64 {
+        self.seed_of(Purpose::Selection, scenario, 0)
+    }
+
     /// The evaluation episodes' seed for `scenario`.
     pub fn eval_seed(&self, scenario: &str) -> u64 {
         self.seed_of(Purpose::Evaluation, scenario, 0)
@@ -157,7 +181,7 @@ impl StudyConfig {
         self.seeds = scenarios
             .iter()
             .map(|(name, modes)| {
-                let mut t = plan.table(name, *modes, self.rounds(name));
+                let mut t = plan.table(name, *modes, self.rounds(name), self.coil_restarts(name));
                 for k in 1..self.switcher_restarts {
                     t.insert(
                         format!("ppo[{k}]"),
@@ -212,6 +236,7 @@ impl StudyConfig {
             noise_injection: BTreeMap::from([("merge".to_string(), 0.02)]),
             switcher_timesteps: BTreeMap::from([("merge".to_string(), 1_000_000)]),
             switcher_restarts: 3,
+            coil_restarts: BTreeMap::from([("merge".to_string(), 3)]),
             human_demonstrations: BTreeMap::new(),
             seeds: BTreeMap::new(),
         }
@@ -262,11 +287,17 @@ mod tests {
                 assert_eq!(table["ppo[0]"], c.switcher_for(s).ppo.seed);
                 assert_eq!(table["coil-training[0]"], c.coil_training(s, 0).seed);
                 assert_eq!(table["il-training[0]"], c.il_training(s).seed);
+                assert_eq!(table["selection[0]"], c.selection_seed(s));
             }
             assert_eq!(
                 c.seeds["merge"]["dagger[131073]"],
                 c.dagger_seed("merge", 2, 1)
             );
+            // Merge's CoIL restarts train the last round (2) from their own seeds.
+            for k in 0..3u32 {
+                let key = format!("coil-training[{}]", coil_index(2, k));
+                assert_eq!(c.seeds["merge"][&key], c.coil_restart("merge", 2, k).seed);
+            }
         }
     }
 }

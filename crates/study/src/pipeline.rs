@@ -21,6 +21,7 @@ use crate::claims::{self, Claim};
 use crate::config::{StudyConfig, METHODS};
 use crate::figures::draw_figures;
 use crate::imitation::{train_low_level, ImitationError};
+use crate::modes::{check_modes, ModeCheck, COLLISION_BOUND, TIME_BOUND};
 use crate::report::{write_report, write_results};
 use nearmiss_demos::{collect, CollectConfig, Driver};
 use nearmiss_hreil::evaluation::{
@@ -47,6 +48,9 @@ pub enum Stage {
     TrainCoil,
     /// DAgger rounds for the CoIL network (only where configured).
     Dagger,
+    /// The CoIL restart whose learned modes are closest to their experts (only where
+    /// configured).
+    SelectCoil,
     /// The plain IL baseline.
     TrainIl,
     /// The H-ReIL switcher.
@@ -75,6 +79,7 @@ impl Stage {
             Stage::Collect => "collect",
             Stage::TrainCoil => "train-il (CoIL)",
             Stage::Dagger => "DAgger (CoIL)",
+            Stage::SelectCoil => "select (CoIL)",
             Stage::TrainIl => "train-il (plain IL)",
             Stage::TrainHl => "train-hl (PPO)",
             Stage::Eval => "eval",
@@ -271,9 +276,11 @@ pub fn run_study(
     Ok(outcome)
 }
 
-/// Stages of `scenario` (with DAgger where configured).
+/// Stages of `scenario` (with DAgger and the CoIL selection where configured).
 pub fn stage_count(config: &StudyConfig, scenario: &str) -> usize {
-    Stage::ALL.len() + usize::from(config.rounds(scenario) > 0)
+    Stage::ALL.len()
+        + usize::from(config.rounds(scenario) > 0)
+        + usize::from(config.coil_restarts(scenario) > 1)
 }
 
 fn prepare_output(out: &Path, config: &StudyConfig, resume: bool) -> Result<(), StudyError> {
@@ -383,6 +390,112 @@ impl ScenarioRun<'_> {
         })
     }
 
+    /// Trains CoIL restarts `0..restarts` of round `round` on `files` into `candidate(k)`; a
+    /// resumed study keeps the finished ones and resumes the one in progress.
+    fn train_candidates(
+        &mut self,
+        files: &[PathBuf],
+        round: u32,
+        restarts: u32,
+        candidate: &dyn Fn(u32) -> PathBuf,
+    ) -> Result<(), StudyError> {
+        let s = Arc::clone(self.scenario);
+        for k in 0..restarts {
+            let dir = candidate(k);
+            if self.resume && dir.join("model.json").exists() {
+                continue;
+            }
+            let training = self.config.coil_restart(s.name(), round, k);
+            let epochs = training.max_epochs as f64;
+            let resume = self.resume && dir.join("checkpoints").join("checkpoint.json").exists();
+            let on_event = &mut *self.on_event;
+            train_low_level(&s, files, &dir, false, &training, resume, |p| {
+                if let nearmiss_learn::Progress::Epoch(e, v) = p {
+                    on_event(StudyEvent::Progress(
+                        (f64::from(k) + e as f64 / epochs) / f64::from(restarts),
+                        format!(
+                            "run {}/{restarts} · epoch {e} · validation L1 {v:.4}",
+                            k + 1
+                        ),
+                    ));
+                }
+            })?;
+        }
+        Ok(())
+    }
+
+    /// Keeps the CoIL restart whose learned modes drive closest to their experts on the
+    /// `selection` episodes (never the evaluation's): the validation loss does not tell
+    /// apart Merge's networks that cut in early from those that do not (docs/imitation.md).
+    fn select_coil(
+        &mut self,
+        restarts: u32,
+        candidate: &dyn Fn(u32) -> PathBuf,
+        coil: &Path,
+        models_dir: &Path,
+    ) -> Result<(), StudyError> {
+        let s = Arc::clone(self.scenario);
+        let modes: Vec<String> = s.spec.mode_names().into_iter().map(String::from).collect();
+        let cfg = EvalConfig {
+            greedy: false,
+            episodes: self.config.eval_episodes,
+            seed: self.config.selection_seed(s.name()),
+            setting: SettingChoice::Mixed,
+            decision_steps: None,
+            record: 0,
+        };
+        let experts = Models::default();
+        let experts = evaluation::evaluate(
+            &s,
+            &experts,
+            &evaluation::methods(&s, &experts, &modes)?,
+            &cfg,
+        )?;
+        let mut runs = Vec::new();
+        let mut best: Option<(f64, u32)> = None;
+        for k in 0..restarts {
+            let models = Models::load(&s, Some(&candidate(k)), None, None)?;
+            let learned = evaluation::evaluate(
+                &s,
+                &models,
+                &evaluation::methods(&s, &models, &modes)?,
+                &cfg,
+            )?;
+            let checks = check_modes(&modes, &learned, &experts);
+            let score = distance_to_experts(&checks);
+            if best.is_none_or(|(b, _)| score < b) {
+                best = Some((score, k));
+            }
+            runs.push(serde_json::json!({
+                "run": format!("coil-run{k}"),
+                "coil_training_seed": self.config.coil_restart(s.name(), self.config.rounds(s.name()), k).seed,
+                "distance": if score.is_finite() { serde_json::json!(score) } else { serde_json::Value::Null },
+                "modes": checks,
+            }));
+            (self.on_event)(StudyEvent::Progress(
+                f64::from(k + 1) / f64::from(restarts),
+                format!("run {}/{restarts} · distance {score:.2}", k + 1),
+            ));
+        }
+        let kept = best.map_or(0, |(_, k)| k);
+        let doc = serde_json::json!({
+            "criterion": "the largest of |Δ collision rate| / 5 pp and |Δ completion time| / 10 % over the modes, on the selection episodes",
+            "selection_seed": cfg.seed,
+            "episodes": cfg.episodes,
+            "runs": runs,
+            "kept": format!("coil-run{kept}"),
+        });
+        if coil.exists() {
+            std::fs::remove_dir_all(coil).map_err(io(coil))?;
+        }
+        copy_dir(&candidate(kept), coil)?;
+        nearmiss_output::write(
+            &models_dir.join("coil-selection.json"),
+            &serde_json::to_vec_pretty(&doc).unwrap_or_default(),
+        )?;
+        Ok(())
+    }
+
     /// Collects every mode's expert demonstrations (and noise-injected ones).
     fn collect_stage(
         &mut self,
@@ -483,7 +596,17 @@ impl ScenarioRun<'_> {
                 models_dir.join(format!("coil-round{r}"))
             }
         };
-        self.train_network(Stage::TrainCoil, &coil_files, &round_dir(0), false)?;
+        // The last round trains `restarts` networks (the `coil-run{k}` candidates) where
+        // configured; the selection stage keeps one of them as `coil`.
+        let restarts = self.config.coil_restarts(s.name());
+        let candidate = |k: u32| models_dir.join(format!("coil-run{k}"));
+        if rounds == 0 && restarts > 1 {
+            self.stage(Stage::TrainCoil, Some(&coil.join("model.json")), |me| {
+                me.train_candidates(&coil_files, 0, restarts, &candidate)
+            })?;
+        } else {
+            self.train_network(Stage::TrainCoil, &coil_files, &round_dir(0), false)?;
+        }
         if rounds > 0 {
             self.stage(Stage::Dagger, Some(&coil.join("model.json")), |me| {
                 let mut all = coil_files.clone();
@@ -511,10 +634,19 @@ impl ScenarioRun<'_> {
                         (r as f64 - 0.5) / rounds as f64,
                         format!("round {r}: retraining on {} files", all.len()),
                     ));
-                    let cfg = me.config.coil_training(s.name(), r);
-                    train_low_level(&s, &all, &round_dir(r), false, &cfg, false, |_| {})?;
+                    if r == rounds && restarts > 1 {
+                        me.train_candidates(&all, r, restarts, &candidate)?;
+                    } else {
+                        let cfg = me.config.coil_training(s.name(), r);
+                        train_low_level(&s, &all, &round_dir(r), false, &cfg, false, |_| {})?;
+                    }
                 }
                 Ok(())
+            })?;
+        }
+        if restarts > 1 {
+            self.stage(Stage::SelectCoil, Some(&coil.join("model.json")), |me| {
+                me.select_coil(restarts, &candidate, &coil, &models_dir)
             })?;
         }
         self.train_network(Stage::TrainIl, &files, &il, true)?;
@@ -640,6 +772,23 @@ impl ScenarioRun<'_> {
             figures,
         })
     }
+}
+
+/// How far learned modes drive from their experts: the largest of |Δ collisions| / 5 pp and
+/// |Δ time| / 10 % (1 is the bounds' edge); ∞ when a number is missing.
+fn distance_to_experts(checks: &[ModeCheck]) -> f64 {
+    checks
+        .iter()
+        .map(|c| {
+            let d = (c.collision_delta_pp.abs() / (100.0 * COLLISION_BOUND))
+                .max(c.time_delta_pct.abs() / (100.0 * TIME_BOUND));
+            if d.is_nan() {
+                f64::INFINITY
+            } else {
+                d
+            }
+        })
+        .fold(0.0, f64::max)
 }
 
 /// The mean episodic return of a PPO run's last 10 updates (`training.csv`), for choosing
