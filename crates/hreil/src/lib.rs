@@ -1,9 +1,10 @@
 //! # nearmiss-hreil
 //!
 //! H-ReIL on top of the scenarios and the learners: low-level driving modes learned by
-//! imitation ([`low_level`]), and naming policies for the command line ([`policies`]).
+//! imitation ([`low_level`]; from camera images, [`camera_model`]), and naming policies for the command line ([`policies`]).
 //! (The high-level PPO mode switcher and the evaluation follow.)
 
+pub mod camera_model;
 pub mod evaluation;
 pub mod high_level;
 pub mod low_level;

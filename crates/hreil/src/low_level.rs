@@ -387,28 +387,70 @@ impl LowLevelModel {
 fn check_card(bytes: &[u8], p: &str, scenario: &Scenario) -> Result<ModelCard, ModelError> {
     let card: ModelCard =
         serde_json::from_slice(bytes).map_err(|e| mismatch(p, format!("not a model card: {e}")))?;
-    if card.format != FORMAT {
+    check_head(
+        &CardHead {
+            format: (&card.format, FORMAT),
+            scenario: &card.scenario,
+            observation: &card.observation,
+            kind: &card.kind,
+            branches: &card.branches,
+            bounds: (&card.shape.output_low, &card.shape.output_high),
+            normalizer: &card.normalizer,
+            validation_l1: &card.validation_l1,
+            inputs: card.shape.inputs,
+            shape_branches: card.shape.branches,
+        },
+        p,
+        scenario,
+    )?;
+    Ok(card)
+}
+
+/// What every model card says of its scenario and itself, state-based or camera: checked alike.
+pub(crate) struct CardHead<'a> {
+    /// (the card's format, the one expected).
+    pub format: (&'a str, &'a str),
+    pub scenario: &'a str,
+    pub observation: &'a [String],
+    pub kind: &'a str,
+    pub branches: &'a [String],
+    /// (low, high) output bounds.
+    pub bounds: (&'a [f32], &'a [f32]),
+    pub normalizer: &'a Normalizer,
+    pub validation_l1: &'a [f64],
+    /// Inputs the normaliser applies to.
+    pub inputs: usize,
+    /// Branches of the network's shape.
+    pub shape_branches: usize,
+}
+
+/// Checks a card's head against `scenario` and against itself.
+pub(crate) fn check_head(h: &CardHead<'_>, p: &str, scenario: &Scenario) -> Result<(), ModelError> {
+    if h.format.0 != h.format.1 {
         return Err(mismatch(
             p,
-            format!("unknown model format {:?} (expected {FORMAT})", card.format),
+            format!(
+                "unknown model format {:?} (expected {})",
+                h.format.0, h.format.1
+            ),
         ));
     }
-    if card.scenario != scenario.name() {
+    if h.scenario != scenario.name() {
         return Err(mismatch(
             p,
             format!(
                 "the model was trained for scenario {:?}, not {:?}",
-                card.scenario,
+                h.scenario,
                 scenario.name()
             ),
         ));
     }
-    if card.observation != scenario.component_names() {
+    if h.observation != scenario.component_names() {
         return Err(mismatch(
             p,
             format!(
                 "the model's observation layout {:?} differs from the scenario's {:?}",
-                card.observation,
+                h.observation,
                 scenario.component_names()
             ),
         ));
@@ -418,11 +460,7 @@ fn check_card(bytes: &[u8], p: &str, scenario: &Scenario) -> Result<ModelCard, M
         vec![b.steering.lo as f32, b.acceleration.lo as f32],
         vec![b.steering.hi as f32, b.acceleration.hi as f32],
     );
-    if (
-        card.shape.output_low.clone(),
-        card.shape.output_high.clone(),
-    ) != bounds
-    {
+    if (h.bounds.0.to_vec(), h.bounds.1.to_vec()) != bounds {
         return Err(mismatch(
             p,
             "the model's action bounds differ from the scenario's",
@@ -434,7 +472,7 @@ fn check_card(bytes: &[u8], p: &str, scenario: &Scenario) -> Result<ModelCard, M
         .iter()
         .map(|s| s.to_string())
         .collect();
-    let expected_branches = match card.kind.as_str() {
+    let expected_branches = match h.kind {
         "branched" => modes,
         "plain" => vec!["il".to_string()],
         k => {
@@ -444,21 +482,21 @@ fn check_card(bytes: &[u8], p: &str, scenario: &Scenario) -> Result<ModelCard, M
             ))
         }
     };
-    if card.branches != expected_branches {
+    if *h.branches != expected_branches {
         return Err(mismatch(
             p,
             format!(
                 "a {} model of this scenario has the branches {expected_branches:?}, the card lists {:?}",
-                card.kind, card.branches
+                h.kind, h.branches
             ),
         ));
     }
-    let inputs = card.shape.inputs;
-    if inputs != card.observation.len()
-        || card.normalizer.mean.len() != inputs
-        || card.normalizer.std.len() != inputs
-        || card.branches.len() != card.shape.branches
-        || card.validation_l1.len() != card.shape.branches
+    let inputs = h.inputs;
+    if inputs != h.observation.len()
+        || h.normalizer.mean.len() != inputs
+        || h.normalizer.std.len() != inputs
+        || h.branches.len() != h.shape_branches
+        || h.validation_l1.len() != h.shape_branches
     {
         return Err(mismatch(
             p,
@@ -466,24 +504,18 @@ fn check_card(bytes: &[u8], p: &str, scenario: &Scenario) -> Result<ModelCard, M
                 "the card contradicts itself: {} observation components, shape.inputs {inputs}, \
                  normalizer.mean {} and normalizer.std {} entries; {} branches, shape.branches {}, \
                  validation_l1 {} entries",
-                card.observation.len(),
-                card.normalizer.mean.len(),
-                card.normalizer.std.len(),
-                card.branches.len(),
-                card.shape.branches,
-                card.validation_l1.len()
+                h.observation.len(),
+                h.normalizer.mean.len(),
+                h.normalizer.std.len(),
+                h.branches.len(),
+                h.shape_branches,
+                h.validation_l1.len()
             ),
         ));
     }
     // A zero, negative or non-finite scale, or a non-finite mean, turns every input into
     // NaN or ±inf, and the policy would drive on garbage without a word.
-    for (k, (&m, &sd)) in card
-        .normalizer
-        .mean
-        .iter()
-        .zip(&card.normalizer.std)
-        .enumerate()
-    {
+    for (k, (&m, &sd)) in h.normalizer.mean.iter().zip(&h.normalizer.std).enumerate() {
         // (Training never stores a std below 1e-6: `Normalizer::fit` uses 1 for a constant.)
         if !(m.is_finite() && sd.is_finite() && sd >= 1e-6) {
             return Err(mismatch(
@@ -491,12 +523,12 @@ fn check_card(bytes: &[u8], p: &str, scenario: &Scenario) -> Result<ModelCard, M
                 format!(
                     "normalizer entry {k} ({}): mean {m}, std {sd}; expected a finite mean and a \
                      finite std of at least 1e-6",
-                    card.observation[k]
+                    h.observation[k]
                 ),
             ));
         }
     }
-    if let Some((k, v)) = card
+    if let Some((k, v)) = h
         .validation_l1
         .iter()
         .enumerate()
@@ -506,11 +538,11 @@ fn check_card(bytes: &[u8], p: &str, scenario: &Scenario) -> Result<ModelCard, M
             p,
             format!(
                 "validation_l1 of branch {} is {v}; expected a finite non-negative number",
-                card.branches[k]
+                h.branches[k]
             ),
         ));
     }
-    Ok(card)
+    Ok(())
 }
 
 /// One branch of a learned network, driving.

@@ -116,3 +116,85 @@ pub fn measure(inputs: usize, samples: usize) -> LearnBench {
         batched_forward_256_us,
     }
 }
+
+/// What was measured of a [`crate::camera_network::CameraNetwork`] on one device.
+#[derive(Clone, Debug, serde::Serialize)]
+pub struct CameraNetworkBench {
+    /// The device (`flex`, `ndarray`).
+    pub device: String,
+    /// One observation's features (batch 1), microseconds.
+    pub features_1_us: f64,
+    /// A batch of 256 observations' features and heads, microseconds.
+    pub forward_256_us: f64,
+    /// Adam steps on minibatches of 64, training samples per second.
+    pub train_samples_per_sec: f64,
+}
+
+/// Measures the camera network of `shape` on `device` (random weights and images; the cost
+/// does not depend on them).
+pub fn camera_network(
+    shape: &crate::camera_network::CameraShape,
+    name: &str,
+    device: &Device,
+) -> CameraNetworkBench {
+    use crate::camera_network::{image_batch, CameraNetwork};
+    use crate::network::branched_l1_loss;
+    use burn::optim::{AdamConfig, GradientsParams};
+    let images = |n: usize, device: &Device| -> Vec<Tensor<4>> {
+        shape
+            .images
+            .iter()
+            .map(|im| {
+                let bytes: Vec<u8> = (0..n * im.len()).map(|i| (i * 37 % 251) as u8).collect();
+                image_batch(&bytes, *im, device)
+            })
+            .collect()
+    };
+    let state = |n: usize, device: &Device| {
+        Tensor::<2>::from_data(
+            TensorData::new(
+                vec![0.25f32; n * shape.state_inputs],
+                [n, shape.state_inputs],
+            ),
+            device,
+        )
+    };
+    let net = CameraNetwork::new(shape, 1, device);
+    let time = |reps: usize, f: &mut dyn FnMut()| {
+        f();
+        let t = Instant::now();
+        for _ in 0..reps {
+            f();
+        }
+        t.elapsed().as_secs_f64() * 1e6 / reps as f64
+    };
+    let features_1_us = time(300, &mut || {
+        let f = net.features(images(1, device), state(1, device));
+        black_box(f.into_data());
+    });
+    let forward_256_us = time(5, &mut || {
+        let out = net.forward_all(images(256, device), state(256, device));
+        black_box(out[0].clone().into_data());
+    });
+    let train_device = device.clone().autodiff();
+    let mut tnet = CameraNetwork::new(shape, 1, &train_device);
+    let mut optim = AdamConfig::new().init();
+    let a = shape.outputs();
+    let target = Tensor::<2>::zeros([64, a], &train_device);
+    let ones = Tensor::<2>::ones([1, a], &train_device);
+    let masks: Vec<(Tensor<2>, usize)> = (0..shape.branches)
+        .map(|_| (Tensor::<2>::ones([64, 1], &train_device), 64))
+        .collect();
+    let step_us = time(10, &mut || {
+        let out = tnet.forward_all(images(64, &train_device), state(64, &train_device));
+        let loss = branched_l1_loss(&out, &target, &masks, &ones);
+        let grads = GradientsParams::from_grads(loss.backward(), &tnet);
+        tnet = optim.step(1e-4, tnet.clone(), grads);
+    });
+    CameraNetworkBench {
+        device: name.into(),
+        features_1_us,
+        forward_256_us,
+        train_samples_per_sec: 64.0 * 1e6 / step_us,
+    }
+}

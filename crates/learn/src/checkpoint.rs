@@ -2,7 +2,7 @@
 
 use crate::error::LearnError;
 use crate::imitation::{EpochLog, TrainConfig};
-use crate::network::{BranchedMlp, NetworkShape};
+use crate::network::NetworkShape;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -94,7 +94,7 @@ const FORMAT: &str = "nearmiss-checkpoint-2";
 const META_FILE: &str = "checkpoint.json";
 
 /// The network's weights as safetensors bytes.
-pub fn weights_bytes(net: &BranchedMlp) -> Result<Vec<u8>, LearnError> {
+pub fn weights_bytes<M: ModuleSnapshot>(net: &M) -> Result<Vec<u8>, LearnError> {
     let mut store = SafetensorsStore::from_bytes(None);
     net.save_into(&mut store)
         .map_err(|e| mismatch("<memory>", e))?;
@@ -164,7 +164,7 @@ fn write_sorted(v: &serde_json::Value, out: &mut String) {
 
 /// Loads safetensors bytes into `net` (of the right shape), refusing missing or misshapen
 /// tensors.
-pub fn weights_into(mut net: BranchedMlp, bytes: &[u8]) -> Result<BranchedMlp, LearnError> {
+pub fn weights_into<M: ModuleSnapshot>(mut net: M, bytes: &[u8]) -> Result<M, LearnError> {
     let mut store = SafetensorsStore::from_bytes(Some(bytes.to_vec()));
     let applied = net
         .load_from(&mut store)

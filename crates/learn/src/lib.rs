@@ -3,6 +3,9 @@
 //! Networks and learners. It knows nothing of driving: it sees tensors.
 //!
 //! - [`network`]: the branched CoIL MLP (shared trunk, one branch per mode) and Eq. (1)'s loss.
+//! - [`camera_network`]: the paper's CARLA network: convolutional encoders of the cameras and a
+//!   dense encoder of the ego's state, concatenated, with the same branched heads;
+//!   [`camera_imitation`] trains it from images.
 //! - [`imitation`]: training it from samples, with normalisation, a validation split, early
 //!   stopping, checkpoints and resume.
 //! - [`inference`]: a fast hand-written forward pass over the trained weights.
@@ -14,6 +17,8 @@
 
 pub mod actor_critic;
 pub mod bench;
+pub mod camera_imitation;
+pub mod camera_network;
 pub mod checkpoint;
 pub mod error;
 pub mod imitation;

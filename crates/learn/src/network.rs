@@ -97,7 +97,12 @@ impl BranchedMlp {
 
 /// A dense layer with burn's default initialisation, U(−k, k) with k = √(1 / inputs), drawn
 /// from `rng`.
-fn seeded_linear(inputs: usize, outputs: usize, rng: &mut ChaCha8Rng, device: &Device) -> Linear {
+pub(crate) fn seeded_linear(
+    inputs: usize,
+    outputs: usize,
+    rng: &mut ChaCha8Rng,
+    device: &Device,
+) -> Linear {
     let k = (1.0 / inputs.max(1) as f32).sqrt();
     let mut draw = |n: usize| -> Vec<f32> {
         (0..n)

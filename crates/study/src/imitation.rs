@@ -2,8 +2,10 @@
 //! into a training set and trains on it with `nearmiss_hreil::low_level` (which knows nothing
 //! of the file format).
 
-use nearmiss_demos::{fnv1a64, read_demos, Demos, DemosError};
+use nearmiss_demos::{fnv1a64, read_demos, read_images, Demos, DemosError};
+use nearmiss_hreil::camera_model::{self, CameraCard, CameraTrainSummary};
 use nearmiss_hreil::low_level::{self, mismatch, DataFile, ModelError, TrainSummary};
+use nearmiss_learn::camera_imitation::{CameraDataset, CameraLayers};
 use nearmiss_learn::{Dataset, Progress, TrainConfig};
 use nearmiss_scenarios::Scenario;
 use std::path::{Path, PathBuf};
@@ -136,6 +138,32 @@ pub fn read_training_data(
     Ok((ds, files))
 }
 
+/// Reads demonstration files of a scenario with cameras into a camera training set: the state
+/// part as [`read_training_data`] reads it, and every camera's images of the same rows.
+pub fn read_camera_training_data(
+    scenario: &Scenario,
+    data: &[PathBuf],
+    plain: bool,
+) -> Result<(CameraDataset, Vec<DataFile>), ImitationError> {
+    let (state, files) = read_training_data(scenario, data, plain)?;
+    let cameras: Vec<CameraCard> = scenario.cameras.iter().map(CameraCard::of).collect();
+    let mut pixels = vec![Vec::new(); cameras.len()];
+    for path in data {
+        for (c, out) in cameras.iter().zip(&mut pixels) {
+            let images = read_images(path, &c.name)?;
+            out.extend_from_slice(&images.data);
+        }
+    }
+    Ok((
+        CameraDataset {
+            state,
+            images: cameras.iter().map(CameraCard::image).collect(),
+            pixels,
+        },
+        files,
+    ))
+}
+
 /// Trains the branched network (or, with `plain`, the IL baseline) on demonstration files and
 /// writes the model directory `out`.
 #[allow(clippy::too_many_arguments)]
@@ -176,4 +204,35 @@ impl ImitationError {
             ImitationError::Model(e) => e.is_user_error(),
         }
     }
+}
+
+/// Trains the camera network (or, with `plain`, its IL baseline) on demonstration files of a
+/// scenario with cameras and writes the model directory `out`.
+pub fn train_camera_low_level(
+    scenario: &Scenario,
+    data: &[PathBuf],
+    out: &Path,
+    plain: bool,
+    config: &TrainConfig,
+    layers: &CameraLayers,
+    on_progress: impl FnMut(Progress),
+) -> Result<CameraTrainSummary, ImitationError> {
+    if data.is_empty() {
+        return Err(mismatch(
+            out.display().to_string(),
+            "no demonstration files given (--data)",
+        )
+        .into());
+    }
+    let (ds, files) = read_camera_training_data(scenario, data, plain)?;
+    Ok(camera_model::train_camera_low_level(
+        scenario,
+        &ds,
+        files,
+        out,
+        plain,
+        config,
+        layers,
+        on_progress,
+    )?)
 }

@@ -28,6 +28,9 @@ pub enum Bench {
     /// Camera observations: Cross Traffic's front detection camera (render, detect, draw),
     /// Merge's three RGB cameras, and env steps with and without cameras.
     Camera(crate::commands::bench_camera::CameraArgs),
+    /// A whole camera policy step on one core (render, detect, encode, branch, env step), and
+    /// the camera network on every CPU backend compiled in.
+    CameraPolicy(crate::commands::bench_camera_policy::CameraPolicyArgs),
     /// The web app on loopback: the drive page's step round trip (Merge, and merge-camera with
     /// three RGB cameras) and the survey under N participants at once.
     Serve(ServeArgs),
@@ -150,6 +153,7 @@ pub fn run(bench: Bench) -> Result<()> {
         Bench::Ppo(args) => ppo(args),
         Bench::Serve(a) => bench_serve(a),
         Bench::Camera(args) => crate::commands::bench_camera::run(args),
+        Bench::CameraPolicy(args) => crate::commands::bench_camera_policy::run(args),
     }
 }
 

@@ -2,6 +2,7 @@
 
 pub mod bench;
 pub mod bench_camera;
+pub mod bench_camera_policy;
 pub mod collect;
 pub mod eval;
 pub mod render;

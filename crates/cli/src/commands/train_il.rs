@@ -3,8 +3,9 @@
 use crate::commands::run::load_scenario;
 use crate::user_bail;
 use anyhow::Result;
+use nearmiss_learn::camera_imitation::CameraLayers;
 use nearmiss_learn::{Progress, TrainConfig};
-use nearmiss_study::imitation::train_low_level;
+use nearmiss_study::imitation::{train_camera_low_level, train_low_level};
 use std::path::PathBuf;
 
 /// Flags of `nearmiss train-il`.
@@ -25,6 +26,11 @@ pub struct Args {
     /// Train the plain IL baseline (one unbranched network on all the data).
     #[arg(long)]
     plain: bool,
+    /// Train the camera network (a convolutional encoder per camera and a dense encoder of the
+    /// state, as in the paper's CARLA experiments) instead of the state network; the scenario
+    /// must have cameras (e.g. cross-traffic-camera). No checkpoints yet: --resume is refused.
+    #[arg(long)]
+    camera: bool,
     /// Upper bound on epochs (early stopping may end sooner; at most 100,000).
     #[arg(long, value_parser = crate::bounds::epochs)]
     epochs: Option<usize>,
@@ -105,6 +111,50 @@ pub fn run(args: Args) -> Result<()> {
         args.quiet,
     );
     let start = std::time::Instant::now();
+    if args.camera {
+        if args.resume {
+            user_bail!("--camera trains without checkpoints for now: drop --resume");
+        }
+        let progress = |p: Progress| match p {
+            Progress::Batch(_, done, of, loss) => {
+                bar.set_message(format!("batch {done}/{of} · loss {loss:.4}"))
+            }
+            Progress::Epoch(e, val) => {
+                bar.set_position(e as u64);
+                bar.println(format!("epoch {e}: validation L1 {val:.4}"));
+            }
+        };
+        let result = train_camera_low_level(
+            &scenario,
+            &args.data,
+            &args.out,
+            args.plain,
+            &config,
+            &CameraLayers::default(),
+            progress,
+        );
+        bar.finish_and_clear();
+        let s = result?;
+        let c = &s.card;
+        println!(
+            "{} · {} camera network ({} cameras) · {} files · kept epoch {} of {}",
+            c.scenario,
+            c.kind,
+            c.cameras.len(),
+            c.data.len(),
+            c.best_epoch,
+            s.trained.log.len()
+        );
+        for (name, l1) in c.branches.iter().zip(&c.validation_l1) {
+            println!("  validation L1 {name:12} {l1:.4}");
+        }
+        println!(
+            "  {:.1} s · wrote {}/model.safetensors, model.json, training.csv",
+            start.elapsed().as_secs_f64(),
+            args.out.display()
+        );
+        return Ok(());
+    }
     let result = train_low_level(
         &scenario,
         &args.data,

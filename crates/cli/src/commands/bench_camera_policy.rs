@@ -1,0 +1,127 @@
+//! `nearmiss bench camera-policy`: a whole camera policy step (render, detect, encode, branch,
+//! and the environment's own step) on one core, and the camera network alone on every CPU
+//! backend compiled in (burn's Flex always; NdArray with the `ndarray` feature).
+//!
+//! Workload: Cross Traffic's front detection camera (84×84×1) and Merge's three RGB cameras
+//! (84×84×3 each), the default layers (docs/camera.md), random weights: the cost of a forward
+//! pass does not depend on the weights.
+
+use anyhow::Result;
+use nearmiss_hreil::camera_model::CameraModel;
+use nearmiss_learn::bench::{camera_network, CameraNetworkBench};
+use nearmiss_learn::camera_imitation::CameraLayers;
+use nearmiss_scenarios::rng::{episode_rng, Process};
+use nearmiss_scenarios::{Env, Policy, Scenario, SettingChoice};
+use serde_json::json;
+use std::sync::Arc;
+use std::time::Instant;
+
+/// Flags of `nearmiss bench camera-policy`.
+#[derive(clap::Args)]
+pub struct CameraPolicyArgs {
+    /// Policy steps per scenario.
+    #[arg(long, default_value_t = 4000, value_parser = crate::bounds::bench_steps)]
+    steps: u64,
+    /// Print one JSON object instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+/// Steps per second of `scenario`'s environment driven by its camera model's timid branch.
+fn policy_rate(scenario: &Arc<Scenario>, model: &CameraModel, steps: u64) -> f64 {
+    let mut env = Env::new(Arc::clone(scenario), SettingChoice::Mixed);
+    let mut policy = model.branch_policy(scenario.mode_count() - 1);
+    let mut rng = episode_rng(0, scenario.name(), 0, Process::Policy);
+    let (mut done, mut episode) = (0u64, 0u64);
+    let start = Instant::now();
+    while done < steps {
+        env.reset_episode(0, episode);
+        episode += 1;
+        loop {
+            let u = policy.act(env.observation(), &mut rng);
+            done += 1;
+            match env.step(u) {
+                Ok(o) if !(o.terminated || o.truncated) && done < steps => {}
+                _ => break,
+            }
+        }
+    }
+    done as f64 / start.elapsed().as_secs_f64()
+}
+
+/// Microseconds of one call of `f`, averaged over `reps`.
+fn micros(reps: u32, mut f: impl FnMut()) -> f64 {
+    f();
+    let start = Instant::now();
+    for _ in 0..reps {
+        f();
+    }
+    start.elapsed().as_secs_f64() * 1e6 / f64::from(reps)
+}
+
+/// Runs the benchmark.
+pub fn run(args: CameraPolicyArgs) -> Result<()> {
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build()?;
+    let layers = CameraLayers::default();
+    let mut rows = Vec::new();
+    for name in ["cross-traffic-camera", "merge-camera"] {
+        let scenario = Arc::new(Scenario::load(name)?);
+        let model = CameraModel::untrained(&scenario, &layers, 1)?;
+        let (rate, encode_us, branch_us) = one.install(|| {
+            let mut env = Env::new(Arc::clone(&scenario), SettingChoice::Mixed);
+            env.reset_episode(0, 0);
+            let obs = env.observation().clone();
+            let encode = micros(200, || {
+                std::hint::black_box(model.features(&obs));
+            });
+            let f = model.features(&obs);
+            let branch = micros(200, || {
+                std::hint::black_box(model.action(&f, 0));
+            });
+            (policy_rate(&scenario, &model, args.steps), encode, branch)
+        });
+        let mut backends: Vec<CameraNetworkBench> = Vec::new();
+        one.install(|| {
+            backends.push(camera_network(
+                &model.card.shape,
+                "flex",
+                &nearmiss_learn::default_device(),
+            ));
+            #[cfg(feature = "ndarray")]
+            #[allow(deprecated)]
+            backends.push(camera_network(
+                &model.card.shape,
+                "ndarray",
+                &burn::prelude::Device::ndarray(),
+            ));
+        });
+        rows.push((name, rate, encode_us, branch_us, backends));
+    }
+    if args.json {
+        let out = json!({
+            "benchmark": "camera-policy",
+            "threads": 1,
+            "layers": format!("{:?}", layers.convs),
+            "scenarios": rows.iter().map(|(name, rate, enc, br, backends)| json!({
+                "scenario": name,
+                "policy_steps_per_sec": rate,
+                "encode_us": enc,
+                "branch_us": br,
+                "network": backends,
+            })).collect::<Vec<_>>(),
+        });
+        println!("{}", serde_json::to_string_pretty(&out)?);
+    } else {
+        println!("camera policy steps on one thread (render, detect, encode, branch, env step)");
+        for (name, rate, enc, br, backends) in &rows {
+            println!("{name}: {rate:.0} policy steps/s · encode {enc:.0} µs · branch {br:.0} µs");
+            for b in backends {
+                println!(
+                    "  {}: features of 1 {:.0} µs · forward of 256 {:.0} µs · training {:.0} samples/s",
+                    b.device, b.features_1_us, b.forward_256_us, b.train_samples_per_sec
+                );
+            }
+        }
+    }
+    Ok(())
+}
