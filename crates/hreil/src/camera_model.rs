@@ -273,6 +273,15 @@ pub fn train_camera_low_level(
     Ok(CameraTrainSummary { card, trained })
 }
 
+/// Whether `dir` holds a camera model (its card's format says so; anything unreadable is left
+/// to the state-based loader to report).
+pub fn is_camera_model(dir: &Path) -> bool {
+    std::fs::read(dir.join("model.json"))
+        .ok()
+        .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+        .is_some_and(|v| v.get("format").and_then(|f| f.as_str()) == Some(FORMAT))
+}
+
 /// A loaded camera model.
 #[derive(Clone, Debug)]
 pub struct CameraModel {

@@ -3,7 +3,8 @@
 //! - a mode name (`aggressive`, `timid`, …): that mode's rule-based expert;
 //! - `random-mode`, `hand-switch`: the experts, switched at random or by the scenario's rule;
 //! - `il:DIR`: the plain IL network trained into DIR;
-//! - `mode:DIR:NAME`: branch NAME of the branched network trained into DIR;
+//! - `mode:DIR:NAME`: branch NAME of the branched network trained into DIR (a state or a
+//!   camera network: the card says which);
 //! - `hreil:RUN`: H-ReIL as one driving policy: the switcher of `RUN/models/hreil` picks a mode
 //!   every t_s steps (sampled from its policy, as `nearmiss eval` does), and that mode of
 //!   `RUN/models/coil` (or the experts, for a switcher trained over them) drives.
@@ -19,6 +20,8 @@ pub enum PolicySource {
     Scenario(Arc<Scenario>, String),
     /// A learned network's branch.
     Learned(LearnedPolicy),
+    /// A learned camera network's branch.
+    Camera(crate::camera_model::CameraPolicy),
     /// H-ReIL: a switcher over modes.
     Hreil(
         Box<crate::switcher::SwitcherModel>,
@@ -32,6 +35,7 @@ impl PolicySource {
         match self {
             PolicySource::Scenario(s, name) => s.named_policy(name).expect("checked in resolve"),
             PolicySource::Learned(p) => Box::new(p.clone()),
+            PolicySource::Camera(p) => Box::new(p.clone()),
             PolicySource::Hreil(switcher, modes) => Box::new(Switched {
                 switcher: switcher.policy.clone(),
                 modes: modes.make(),
@@ -141,6 +145,15 @@ pub fn resolve(scenario: &Arc<Scenario>, name: &str) -> Result<PolicySource, Pol
         Err(_) => {}
     }
     let learned = |dir: &str, branch: &str| -> Result<PolicySource, PolicyError> {
+        if crate::camera_model::is_camera_model(Path::new(dir)) {
+            let model = crate::camera_model::CameraModel::load(Path::new(dir), scenario)?;
+            let policy = model.policy(branch).ok_or_else(|| PolicyError::NoBranch {
+                dir: dir.to_string(),
+                branch: branch.to_string(),
+                have: model.card.branches.clone(),
+            })?;
+            return Ok(PolicySource::Camera(policy));
+        }
         let model = LowLevelModel::load(Path::new(dir), scenario)?;
         let policy = model.policy(branch).ok_or_else(|| PolicyError::NoBranch {
             dir: dir.to_string(),
