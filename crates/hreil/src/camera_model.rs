@@ -7,7 +7,7 @@
 //! size, field of view, mount, detector), and a model is refused on a scenario whose cameras
 //! differ in any of them.
 
-use crate::low_level::{check_head, mismatch, CardHead, DataFile, ModelError};
+use crate::low_level::{check_head, mismatch, training_csv, CardHead, DataFile, ModelError};
 use burn::prelude::*;
 use nearmiss_camera::{Detector, ImageKind};
 use nearmiss_learn::camera_imitation::{train_camera, CameraDataset, CameraLayers, CameraTrained};
@@ -242,21 +242,7 @@ pub fn train_camera_low_level(
         nearmiss_version: env!("CARGO_PKG_VERSION").into(),
         weights_sha256: nearmiss_output::sha256(&trained.weights),
     };
-    let mut csv = String::from("epoch,train_loss,validation_loss");
-    for n in &names {
-        csv.push_str(&format!(",validation_l1_{n}"));
-    }
-    csv.push_str(",seconds,samples_per_sec\n");
-    for e in &trained.log {
-        csv.push_str(&format!(
-            "{},{},{}",
-            e.epoch, e.train_loss, e.validation_loss
-        ));
-        for v in &e.validation_l1 {
-            csv.push_str(&format!(",{v}"));
-        }
-        csv.push_str(&format!(",{},{}\n", e.seconds, e.samples_per_sec));
-    }
+    let csv = training_csv(&names, &trained.log);
     let card_json = serde_json::to_vec_pretty(&card).expect("serialisable");
     // What is about to be written must load (a card we would refuse is never written).
     CameraModel::from_bytes(

@@ -211,12 +211,23 @@ pub fn train_low_level(
         nearmiss_version: env!("CARGO_PKG_VERSION").into(),
         weights_sha256: Some(nearmiss_output::sha256(&trained.weights)),
     };
+    let csv = training_csv(&names, &trained.log);
+    write_model(out, scenario, &card, &trained.weights, &csv)?;
+    Ok(TrainSummary {
+        card,
+        samples: ds.len(),
+        trained,
+    })
+}
+
+/// `training.csv`: one row per epoch, with the validation L1 of every branch.
+pub(crate) fn training_csv(names: &[String], log: &[nearmiss_learn::EpochLog]) -> String {
     let mut csv = String::from("epoch,train_loss,validation_loss");
-    for n in &names {
+    for n in names {
         csv.push_str(&format!(",validation_l1_{n}"));
     }
     csv.push_str(",seconds,samples_per_sec\n");
-    for e in &trained.log {
+    for e in log {
         csv.push_str(&format!(
             "{},{},{}",
             e.epoch, e.train_loss, e.validation_loss
@@ -226,12 +237,7 @@ pub fn train_low_level(
         }
         csv.push_str(&format!(",{},{}\n", e.seconds, e.samples_per_sec));
     }
-    write_model(out, scenario, &card, &trained.weights, &csv)?;
-    Ok(TrainSummary {
-        card,
-        samples: ds.len(),
-        trained,
-    })
+    csv
 }
 
 /// Writes a model directory: weights, training log, card. The very bytes about to be written

@@ -7,7 +7,10 @@ use crate::camera_network::{
 };
 use crate::checkpoint;
 use crate::error::LearnError;
-use crate::imitation::{split, Dataset, EpochLog, Heads, Normalizer, Progress, Split, TrainConfig};
+use crate::imitation::{
+    epoch_order, learning_rate, split, Dataset, EpochLog, Heads, Normalizer, Progress, Split,
+    TrainConfig,
+};
 use crate::network::branched_l1_loss;
 use burn::optim::{AdamConfig, GradientsParams};
 use burn::prelude::*;
@@ -225,11 +228,7 @@ pub fn train_camera(
     let mut stopped_early = false;
     for epoch in 1..=config.max_epochs {
         let start = Instant::now();
-        let mut order = train_rows.clone();
-        order.shuffle(&mut ChaCha8Rng::seed_from_u64(
-            config.seed ^ (epoch as u64).wrapping_mul(0xA24B_AED4_963E_E407),
-        ));
-        order.truncate(per_epoch);
+        let order = epoch_order(&train_rows, config.seed, epoch, per_epoch);
         let mut loss_sum = 0.0;
         for (bi, chunk) in order.chunks(config.batch_size).enumerate() {
             let b = batch(data, &x, chunk, branches, &train_device);
@@ -245,13 +244,7 @@ pub fn train_camera(
             }
             loss_sum += value;
             let grads = GradientsParams::from_grads(loss.backward(), &net);
-            let lr = if config.cosine_lr {
-                let done = ((epoch - 1) * batches + bi) as f64;
-                let total = (config.max_epochs * batches) as f64;
-                0.5 * config.learning_rate * (1.0 + (std::f64::consts::PI * done / total).cos())
-            } else {
-                config.learning_rate
-            };
+            let lr = learning_rate(config, epoch, batches, bi);
             net = optim.step(lr, net, grads);
             if bi % 16 == 0 || bi + 1 == batches {
                 on_progress(Progress::Batch(

@@ -447,11 +447,7 @@ pub fn train(
     while state.epoch < config.max_epochs {
         let epoch = state.epoch + 1;
         let start = Instant::now();
-        let mut order = train_rows.clone();
-        order.shuffle(&mut ChaCha8Rng::seed_from_u64(
-            config.seed ^ (epoch as u64).wrapping_mul(0xA24B_AED4_963E_E407),
-        ));
-        order.truncate(per_epoch);
+        let order = epoch_order(&train_rows, config.seed, epoch, per_epoch);
         let mut loss_sum = 0.0;
         for (bi, chunk) in order.chunks(config.batch_size).enumerate() {
             let n = chunk.len();
@@ -485,13 +481,7 @@ pub fn train(
             }
             loss_sum += value;
             let grads = GradientsParams::from_grads(loss.backward(), &net);
-            let lr = if config.cosine_lr {
-                let done = ((epoch - 1) * batches + bi) as f64;
-                let total = (config.max_epochs * batches) as f64;
-                0.5 * config.learning_rate * (1.0 + (std::f64::consts::PI * done / total).cos())
-            } else {
-                config.learning_rate
-            };
+            let lr = learning_rate(config, epoch, batches, bi);
             net = optim.step(lr, net, grads);
             if bi % 64 == 0 || bi + 1 == batches {
                 on_progress(Progress::Batch(
@@ -555,6 +545,34 @@ pub fn train(
         log: state.log,
         stopped_early,
     })
+}
+
+/// The training rows of epoch `epoch` (1-based), shuffled by a stream of (seed, epoch), the
+/// first `per_epoch` of them.
+pub(crate) fn epoch_order(rows: &[usize], seed: u64, epoch: usize, per_epoch: usize) -> Vec<usize> {
+    let mut order = rows.to_vec();
+    order.shuffle(&mut ChaCha8Rng::seed_from_u64(
+        seed ^ (epoch as u64).wrapping_mul(0xA24B_AED4_963E_E407),
+    ));
+    order.truncate(per_epoch);
+    order
+}
+
+/// The learning rate of minibatch `batch` of epoch `epoch` (1-based) of `batches`: constant, or
+/// along a half cosine from `learning_rate` to 0 at the end of `max_epochs`.
+pub(crate) fn learning_rate(
+    config: &TrainConfig,
+    epoch: usize,
+    batches: usize,
+    batch: usize,
+) -> f64 {
+    if config.cosine_lr {
+        let done = ((epoch - 1) * batches + batch) as f64;
+        let total = (config.max_epochs * batches) as f64;
+        0.5 * config.learning_rate * (1.0 + (std::f64::consts::PI * done / total).cos())
+    } else {
+        config.learning_rate
+    }
 }
 
 /// Mean L1 per branch over the validation rows (inputs already normalised).
