@@ -30,7 +30,8 @@ Keyword arguments (``setting``, ``low_level``, ``decision_steps``, ``render_mode
 
 ``nearmiss.sim`` is a CARLO-compatible simulator API. :func:`load_run` loads a trained run
 directory (its policies as functions of observations) and :func:`evaluate` compares the methods
-on the same episodes, as ``nearmiss eval`` does.
+on the same episodes, as ``nearmiss eval`` does. :func:`load_camera_model` loads a camera
+model (``nearmiss train-il --camera``) and drives from the camera envs' observations.
 """
 
 from __future__ import annotations
@@ -41,6 +42,7 @@ import gymnasium
 
 from . import _nearmiss
 from ._common import ConcurrentUseError, load_scenario
+from .camera import CameraModel, load_camera_model
 from ._nearmiss import InternalError, ResetNeeded, Scenario
 from .env import HighLevelEnv, LowLevelEnv
 from .run import Policy, Run, evaluate, load_run
@@ -76,6 +78,8 @@ __all__ = [
     "evaluate",
     "Run",
     "Policy",
+    "load_camera_model",
+    "CameraModel",
 ]
 
 

@@ -9,7 +9,9 @@
 //!   environment P_h (each step runs one mode for `decision_steps` low-level steps);
 //! - [`sim`]: the simulator behind `nearmiss.sim`, CARLO's API;
 //! - [`run::RunCore`]: a run directory's trained models, their policies and the evaluation of
-//!   the methods (`nearmiss.load_run`, `nearmiss.evaluate`).
+//!   the methods (`nearmiss.load_run`, `nearmiss.evaluate`);
+//! - [`camera::CameraModelCore`]: a camera model (`train-il --camera`) on the camera envs'
+//!   observations (`nearmiss.load_camera_model`).
 //!
 //! Observations ([`obs`]) are the state vector (float32), or for a scenario with cameras a dict
 //! `{"state": …, "<camera>": (H, W, C) image, …}`; the vector cores write their batches of
@@ -19,6 +21,7 @@
 //! it becomes a `RuntimeError`, and the object it happened in refuses to step until it is reset.
 
 mod buffers;
+mod camera;
 mod convert;
 mod env;
 mod high_level;
@@ -84,5 +87,6 @@ fn _nearmiss(m: &Bound<'_, PyModule>) -> PyResult<()> {
     high_level::register(m)?;
     sim::register(m)?;
     run::register(m)?;
+    camera::register(m)?;
     Ok(())
 }

@@ -417,7 +417,14 @@ impl CameraModel {
 
     /// The features of one observation (its images and normalised state).
     pub fn features(&self, obs: &Observation) -> Vec<f32> {
-        let mut state = obs.values.clone();
+        let images: Vec<&[u8]> = obs.images.iter().map(|im| im.data.as_slice()).collect();
+        self.features_of(&obs.values, &images)
+    }
+
+    /// The features of a raw state vector and one image per camera (bytes, H × W × C), checked
+    /// for their lengths (the Python binding's entry).
+    pub fn features_of(&self, state: &[f32], images: &[&[u8]]) -> Vec<f32> {
+        let mut state = state.to_vec();
         self.card.normalizer.apply(&mut state);
         let n = state.len();
         let images = self
@@ -425,8 +432,8 @@ impl CameraModel {
             .shape
             .images
             .iter()
-            .zip(&obs.images)
-            .map(|(shape, im)| image_batch(&im.data, *shape, &self.device))
+            .zip(images)
+            .map(|(shape, bytes)| image_batch(bytes, *shape, &self.device))
             .collect();
         let state = Tensor::<2>::from_data(TensorData::new(state, [1, n]), &self.device);
         self.net
