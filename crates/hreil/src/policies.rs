@@ -21,7 +21,7 @@ pub enum PolicySource {
     /// A learned network's branch.
     Learned(LearnedPolicy),
     /// A learned camera network's branch.
-    Camera(crate::camera_model::CameraPolicy),
+    Camera(Box<crate::camera_model::CameraPolicy>),
     /// H-ReIL: a switcher over modes.
     Hreil(
         Box<crate::switcher::SwitcherModel>,
@@ -35,7 +35,7 @@ impl PolicySource {
         match self {
             PolicySource::Scenario(s, name) => s.named_policy(name).expect("checked in resolve"),
             PolicySource::Learned(p) => Box::new(p.clone()),
-            PolicySource::Camera(p) => Box::new(p.clone()),
+            PolicySource::Camera(p) => Box::new((**p).clone()),
             PolicySource::Hreil(switcher, modes) => Box::new(Switched {
                 switcher: switcher.policy.clone(),
                 modes: modes.make(),
@@ -152,7 +152,7 @@ pub fn resolve(scenario: &Arc<Scenario>, name: &str) -> Result<PolicySource, Pol
                 branch: branch.to_string(),
                 have: model.card.branches.clone(),
             })?;
-            return Ok(PolicySource::Camera(policy));
+            return Ok(PolicySource::Camera(Box::new(policy)));
         }
         let model = LowLevelModel::load(Path::new(dir), scenario)?;
         let policy = model.policy(branch).ok_or_else(|| PolicyError::NoBranch {
