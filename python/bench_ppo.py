@@ -1,14 +1,14 @@
-"""H-ReIL's PPO (nearmiss train-hl) against stable-baselines3's PPO, measured in the same run.
+"""H-ReIL's PPO (nearmiss train-high-level) against stable-baselines3's PPO, measured in the same run.
 
     NEARMISS_BIN=target/release/nearmiss python python/bench_ppo.py [--timesteps 40000] [--json]
 
 The comparison is on the same environment with the same hyper-parameters: stable-baselines3's
 PPO trains on ``nearmiss/HaltingCar-HighLevel-v0`` (the same high-level environment P_h^{t_s}
-over the rule-based experts, the scenario's t_s) with train-hl's settings — 16 environments,
+over the rule-based experts, the scenario's t_s) with train-high-level's settings — 16 environments,
 128 steps per rollout, 4 epochs of 4 minibatches (512 samples), separate 2×64 ReLU actor and
 critic, learning rate 2.5e-4, γ 0.99, λ 0.95, clip 0.2, entropy 0.01 — on one torch thread (CPU),
-its 16 environments in a DummyVecEnv (one process, as train-hl's are in one). Then ``nearmiss
-bench ppo --json`` trains the switcher on Halting Car (over the experts, and over learned modes if
+its 16 environments in a DummyVecEnv (one process, as train-high-level's are in one). Then ``nearmiss
+bench ppo --json`` trains the high-level policy on Halting Car (over the experts, and over learned modes if
 ``--low-level DIR`` is given). Both count high-level environment steps per second of training
 wall time (rollouts and learning). SB3 on CartPole-v1 with its default hyper-parameters is
 shown beside it, labelled, as the reference the README used to quote.
@@ -43,7 +43,7 @@ def sb3_cartpole(timesteps: int) -> float:
 
 def sb3_same_env(timesteps: int) -> float:
     """High-level steps per second of SB3's PPO on nearmiss/HaltingCar-HighLevel-v0 with
-    train-hl's hyper-parameters (see the module docstring), one torch thread."""
+    train-high-level's hyper-parameters (see the module docstring), one torch thread."""
     import gymnasium
     import torch
     from stable_baselines3 import PPO
@@ -109,11 +109,11 @@ def main() -> None:
     if args.json:
         print(json.dumps(result, indent=2))
         return
-    print(f"stable-baselines3 PPO, HaltingCar-HighLevel-v0, train-hl's settings: {sb3:10.0f} steps/s")
+    print(f"stable-baselines3 PPO, HaltingCar-HighLevel-v0, train-high-level's settings: {sb3:10.0f} steps/s")
     print(f"  (stable-baselines3 PPO, CartPole-v1, its defaults:              {cartpole:10.0f} steps/s)")
     for k, v in result["nearmiss"].items():
         print(
-            f"nearmiss train-hl, Halting Car, over the {k:8}:                 {v['steps_per_sec']:10.0f} "
+            f"nearmiss train-high-level, Halting Car, over the {k:8}:                 {v['steps_per_sec']:10.0f} "
             f"steps/s ({v['ratio_vs_sb3_same_env']:.1f}× SB3 on the same env)"
         )
 

@@ -130,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
         ray.init(num_cpus=max(os.cpu_count() or 1, args.env_runners + 1), include_dashboard=False)
     register_env("nearmiss-high-level", make_env)
 
-    # train-hl's settings where RLlib has them: 2 x 64 tanh networks, 4 epochs of minibatches of
+    # train-high-level's settings where RLlib has them: 2 x 64 tanh networks, 4 epochs of minibatches of
     # 512, learning rate 3e-4, clip 0.2, GAE 0.95, gamma 0.99.
     steps = args.env_runners * args.envs_per_runner * 128
     config = (

@@ -1,4 +1,4 @@
-"""Train H-ReIL's high-level mode switcher with stable-baselines3's PPO, then compare it with
+"""Train H-ReIL's high-level policy with stable-baselines3's PPO, then compare it with
 the fixed modes on the same evaluation episodes.
 
     pip install ./python stable-baselines3
@@ -72,7 +72,7 @@ def main() -> None:
 
     env = make()
     eval_seed = 1_000_000 + args.seed  # episodes never seen in training
-    policies = {"PPO mode switcher": lambda o: model.predict(o, deterministic=True)[0]}
+    policies = {"PPO high-level policy": lambda o: model.predict(o, deterministic=True)[0]}
     for i, name in enumerate(env.mode_names):
         policies[f"always {name}"] = lambda o, i=i: i
     print(f"\n{args.scenario}, {args.eval_episodes} evaluation episodes (master seed {eval_seed})")

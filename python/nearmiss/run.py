@@ -3,7 +3,7 @@
 A *run directory* is what ``nearmiss reproduce`` writes for one scenario (``OUT/SCENARIO``):
 ``models/coil`` (the branched CoIL network: one branch per driving mode, ``nearmiss
 train-il``), ``models/il`` (the plain IL baseline, ``train-il --plain``) and ``models/hreil``
-(the high-level PPO switcher, ``train-hl``). :func:`load_run` loads whichever exist;
+(the high-level PPO policy, ``train-high-level``). :func:`load_run` loads whichever exist;
 :func:`evaluate` runs the compared methods on the same episodes with the Rust function behind
 ``nearmiss eval``, so its numbers are the CLI's.
 """
@@ -35,6 +35,7 @@ SUMMARY_FIELDS: tuple[str, ...] = (
     "success_rate",
     "episodes",
     "difficult_episodes",
+    "easy_collision_rate",
     "mode_share",
 )
 
@@ -199,7 +200,7 @@ def load_run(
         scenario: a built-in name, a scenario file or a :class:`nearmiss.Scenario`; default:
             the directory's name (``OUT/halting-car`` is ``halting-car``).
         experts: the modes are the scenario's rule-based experts, not ``models/coil`` (for a
-            switcher trained with ``nearmiss train-hl --experts``).
+            high-level policy trained with ``nearmiss train-high-level --experts``).
 
     Raises:
         OSError: the directory or a model file cannot be read.

@@ -8,7 +8,7 @@
 use crate::guard;
 use crate::scenario::PyScenario;
 use nearmiss_hreil::evaluation::{self, EvalConfig, EvalError, MethodSummary, Models};
-use nearmiss_hreil::switcher::{run_paths, SwitcherError};
+use nearmiss_hreil::high_level_policy::{run_paths, HighLevelModelError};
 use nearmiss_hreil::{LearnedPolicy, ModelError};
 use nearmiss_learn::ppo::PpoPolicy;
 use nearmiss_scenarios::seeds::{Purpose, SeedPlan};
@@ -22,9 +22,9 @@ use std::sync::{Arc, Mutex};
 
 /// A model error as a Python exception: `OSError` for a file that cannot be read,
 /// `ValueError` for a model that is corrupt or does not fit, `RuntimeError` for our failures.
-fn switcher_error(e: SwitcherError) -> PyErr {
+fn high_level_model_error(e: HighLevelModelError) -> PyErr {
     match &e {
-        SwitcherError::Model(ModelError::Io { .. }) => PyOSError::new_err(e.to_string()),
+        HighLevelModelError::Model(ModelError::Io { .. }) => PyOSError::new_err(e.to_string()),
         _ if e.is_user_error() => PyValueError::new_err(e.to_string()),
         _ => PyRuntimeError::new_err(e.to_string()),
     }
@@ -105,7 +105,7 @@ impl RunCore {
         let hreil = existing(paths.as_ref().map(|p| &p.2));
         let models = guard("loading the run's models", || {
             Models::load(&s, coil.as_deref(), il.as_deref(), hreil.as_deref())
-                .map_err(switcher_error)
+                .map_err(high_level_model_error)
         })?;
         let nets = Nets {
             modes: models

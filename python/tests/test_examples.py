@@ -48,5 +48,5 @@ def test_sb3_ppo(tmp_path: pathlib.Path) -> None:
         "--save",
         str(tmp_path / "ppo.zip"),
     )
-    assert "PPO mode switcher" in out and "always timid" in out
+    assert "PPO high-level policy" in out and "always timid" in out
     assert (tmp_path / "ppo.zip").exists()

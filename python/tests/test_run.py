@@ -66,7 +66,7 @@ def tiny_run(nearmiss_bin: str, tmp_path_factory: pytest.TempPathFactory) -> pat
          str(run / "models" / "coil"), *small)
     _cli(nearmiss_bin, "train-il", "--plain", "--scenario", SCENARIO, *data, "--out",
          str(run / "models" / "il"), *small)
-    _cli(nearmiss_bin, "train-hl", "--scenario", SCENARIO, "--low-level",
+    _cli(nearmiss_bin, "train-high-level", "--scenario", SCENARIO, "--low-level",
          str(run / "models" / "coil"), "--out", str(run / "models" / "hreil"),
          "--timesteps", "256", "--quiet")
     return run
@@ -129,6 +129,7 @@ def test_evaluate_matches_the_cli(nearmiss_bin: str, tiny_run: pathlib.Path) -> 
     assert set(summary) == set(cli["methods"])
     for method, expected in cli["methods"].items():
         _same(summary[method], expected)
+        assert set(summary[method]) == set(nearmiss.run.SUMMARY_FIELDS)
     assert list(table.columns) == list(nearmiss.run.EPISODE_COLUMNS)
     assert len(table) == episodes * len(summary)
     for method, rows in table.groupby("method"):

@@ -79,12 +79,12 @@ class Server:
 
 @pytest.fixture(scope="module")
 def work(tmp_path_factory) -> Path:
-    """A run with recorded episodes of H-ReIL (a switcher over the experts), Aggressive and
+    """A run with recorded episodes of H-ReIL (a high-level policy over the experts), Aggressive and
     Timid on Merge, and two surveys made from it."""
     w = tmp_path_factory.mktemp("serve")
-    nearmiss("train-hl", "--scenario", "merge", "--experts", "--timesteps", "20000",
+    nearmiss("train-high-level", "--scenario", "merge", "--experts", "--timesteps", "20000",
              "--out", "run/models/hreil", "--quiet", cwd=w)
-    nearmiss("eval", "--scenario", "merge", "--experts", "--hreil", "run/models/hreil",
+    nearmiss("eval", "--scenario", "merge", "--experts", "--high-level", "run/models/hreil",
              "--methods", "hreil,aggressive,timid", "--episodes", "50", "--record", "8",
              "--out", "run/eval/results.json", cwd=w)
     for out, sid in [("survey", "merge-test"), ("survey-kill", "merge-kill")]:

@@ -54,7 +54,7 @@ fn classify(cause: &(dyn std::error::Error + 'static)) -> Option<bool> {
         nearmiss_hreil::PolicyError,
         nearmiss_hreil::high_level::HighLevelError,
         nearmiss_hreil::evaluation::EvalError,
-        nearmiss_hreil::switcher::SwitcherError,
+        nearmiss_hreil::high_level_policy::HighLevelModelError,
         nearmiss_study::StudyError,
         nearmiss_study::imitation::ImitationError,
         nearmiss_serve::ServeError,

@@ -35,11 +35,12 @@ enum Command {
     Collect(commands::collect::Args),
     /// Train the low-level imitation networks (branched CoIL, or the plain IL baseline).
     TrainIl(commands::train_il::Args),
-    /// Train the H-ReIL high-level mode switcher with PPO.
-    TrainHl(commands::train_hl::Args),
+    /// Train the H-ReIL high-level policy (which mode drives) with PPO.
+    #[command(visible_alias = "train-hl")]
+    TrainHighLevel(commands::train_high_level::Args),
     /// Evaluate H-ReIL, IL, each mode and random switching on the same episodes.
     Eval(commands::eval::Args),
-    /// Run the paper's whole study: collect → train-il → train-hl → eval → figures → report.
+    /// Run the paper's whole study: collect → train-il → train-high-level → eval → figures → report.
     Reproduce(commands::reproduce::Args),
     /// The multi-seed summary of finished studies (as `reproduce --seeds` writes it).
     Summarize(commands::summarize::Args),
@@ -75,7 +76,7 @@ fn main() -> ExitCode {
         Command::Run(args) => commands::run::run(args),
         Command::Collect(args) => commands::collect::run(args),
         Command::TrainIl(args) => commands::train_il::run(args),
-        Command::TrainHl(args) => commands::train_hl::run(args),
+        Command::TrainHighLevel(args) => commands::train_high_level::run(args),
         Command::Eval(args) => commands::eval::run(args),
         Command::Reproduce(args) => commands::reproduce::run(args),
         Command::Summarize(args) => commands::summarize::run(args),

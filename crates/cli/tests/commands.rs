@@ -286,3 +286,16 @@ fn train_il_reads_camera_demonstrations_by_their_state_columns() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// The high-level policy's command has one name; `train-hl`, its name before, still works.
+#[test]
+fn train_high_level_keeps_its_old_name_as_an_alias() {
+    let new = nearmiss(&["train-high-level", "--help"]);
+    assert!(new.status.success(), "{}", stderr(&new));
+    let old = nearmiss(&["train-hl", "--help"]);
+    assert!(old.status.success(), "{}", stderr(&old));
+    assert_eq!(new.stdout, old.stdout);
+    let top = nearmiss(&["--help"]);
+    let text = String::from_utf8_lossy(&top.stdout);
+    assert!(text.contains("train-high-level"), "{text}");
+}

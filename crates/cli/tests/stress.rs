@@ -180,7 +180,7 @@ fn train_hl_trains_on_hard_cases_and_refuses_a_resume_with_others() {
     let out = dir.join("hl");
     let train = |share: &str, extra: &[&str]| {
         let mut args = vec![
-            "train-hl",
+            "train-high-level",
             "--scenario",
             "halting-car",
             "--experts",
@@ -203,7 +203,7 @@ fn train_hl_trains_on_hard_cases_and_refuses_a_resume_with_others() {
     assert!(stderr(&o).contains("situations"), "{}", stderr(&o));
     // A proposal of another scenario is refused.
     let o = nearmiss(&[
-        "train-hl",
+        "train-high-level",
         "--scenario",
         "merge",
         "--experts",

@@ -1,4 +1,4 @@
-//! `nearmiss reproduce`, `train-hl` and `eval` end to end on a tiny study.
+//! `nearmiss reproduce`, `train-high-level` and `eval` end to end on a tiny study.
 
 use std::path::Path;
 use std::process::Output;
@@ -51,7 +51,7 @@ fn reproduce_writes_the_report_results_and_figures_and_resumes() {
         assert_eq!(m["episodes"], 20);
     }
     assert_eq!(v["seed"], 4);
-    assert!(v["config"]["switcher"]["ppo"]["total_timesteps"] == 4096);
+    assert!(v["config"]["high_level"]["ppo"]["total_timesteps"] == 4096);
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("## halting-car") && report.contains("| hreil |"));
     for fig in ["metrics", "speed", "trajectory", "learning"] {
@@ -267,7 +267,7 @@ fn reproduce_at_many_seeds_summarises_them() {
 #[test]
 fn train_hl_user_errors() {
     let o = nearmiss(&[
-        "train-hl",
+        "train-high-level",
         "--scenario",
         "halting-car",
         "--low-level",
@@ -277,10 +277,16 @@ fn train_hl_user_errors() {
     ]);
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("train-il"), "{}", stderr(&o));
-    let o = nearmiss(&["train-hl", "--scenario", "halting-car", "--out", "/tmp/x"]);
+    let o = nearmiss(&[
+        "train-high-level",
+        "--scenario",
+        "halting-car",
+        "--out",
+        "/tmp/x",
+    ]);
     assert_eq!(o.status.code(), Some(2), "needs --low-level or --experts");
     let o = nearmiss(&[
-        "train-hl",
+        "train-high-level",
         "--scenario",
         "halting-car",
         "--experts",

@@ -30,14 +30,8 @@ fn main() -> Result<(), FigureError> {
     let mut rng = Rng(0x9e37_79b9_7f4a_7c15);
 
     // 1. Bars.
-    let stats = |name: &str, r: f64, ci: f64, c: f64, t: f64, s: f64| MethodStats {
-        name: name.into(),
-        reward_mean: r,
-        reward_ci95: ci,
-        collision_rate: c,
-        completion_time_mean: t,
-        success_rate: s,
-        episodes: 100,
+    let stats = |name: &str, r: f64, ci: f64, c: f64, t: f64, s: f64| {
+        MethodStats::drawn(name, (r, ci), c, t, s, 100)
     };
     let methods = vec![
         stats("hreil", 21.3, 2.1, 0.04, 13.2, 0.97),
@@ -48,9 +42,9 @@ fn main() -> Result<(), FigureError> {
     ];
     method_bars("cross-traffic", &methods, &dir.join("bars"))?;
     let mut partial = methods.clone();
-    partial[1].completion_time_mean = f64::NAN;
-    partial[1].success_rate = f64::NAN;
-    partial[3].reward_ci95 = f64::NAN;
+    partial[1].metrics.completion_time_mean = f64::NAN;
+    partial[1].metrics.success_rate = f64::NAN;
+    partial[3].metrics.reward_ci95 = f64::NAN;
     partial.push(stats("my-variant", f64::NAN, f64::NAN, f64::NAN, 11.0, 0.5));
     method_bars("halting-car", &partial, &dir.join("bars-partial"))?;
 

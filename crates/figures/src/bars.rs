@@ -56,7 +56,7 @@ impl Figure for Bars<'_> {
     }
 
     fn draw<DB: DrawingBackend>(&self, root: &DrawingArea<DB, Shift>) -> DrawResult {
-        let episodes: Vec<usize> = self.methods.iter().map(|m| m.episodes).collect();
+        let episodes: Vec<usize> = self.methods.iter().map(|m| m.metrics.episodes).collect();
         let ep_note = match (episodes.iter().min(), episodes.iter().max()) {
             (Some(a), Some(b)) if a == b => format!(" ({a} episodes per method)"),
             (Some(a), Some(b)) => format!(" ({a}–{b} episodes per method)"),
@@ -71,8 +71,8 @@ impl Figure for Bars<'_> {
             Panel {
                 caption: "Average episode reward",
                 y_desc: "reward (mean ± 95 % CI)",
-                values: self.methods.iter().map(|m| m.reward_mean).collect(),
-                errors: self.methods.iter().map(|m| m.reward_ci95).collect(),
+                values: self.methods.iter().map(|m| m.metrics.reward_mean).collect(),
+                errors: self.methods.iter().map(|m| m.metrics.reward_ci95).collect(),
                 unit: "",
                 decimals: 1,
                 from_zero: false,
@@ -84,7 +84,7 @@ impl Figure for Bars<'_> {
                 values: self
                     .methods
                     .iter()
-                    .map(|m| m.collision_rate * 100.0)
+                    .map(|m| m.metrics.collision_rate * 100.0)
                     .collect(),
                 errors: nan.clone(),
                 unit: " %",
@@ -98,7 +98,7 @@ impl Figure for Bars<'_> {
                 values: self
                     .methods
                     .iter()
-                    .map(|m| m.completion_time_mean)
+                    .map(|m| m.metrics.completion_time_mean)
                     .collect(),
                 errors: nan,
                 unit: " s",
@@ -108,8 +108,8 @@ impl Figure for Bars<'_> {
                     self.methods
                         .iter()
                         .map(|m| {
-                            if usable(m.success_rate) {
-                                format!("{} %", fmt_fixed(m.success_rate * 100.0, 0))
+                            if usable(m.metrics.success_rate) {
+                                format!("{} %", fmt_fixed(m.metrics.success_rate * 100.0, 0))
                             } else {
                                 "n/a".to_string()
                             }
@@ -275,15 +275,7 @@ mod tests {
     use crate::output::tests::{assert_figure_files, TempDir};
 
     fn stats(name: &str, reward: f64, ci: f64, coll: f64, time: f64) -> MethodStats {
-        MethodStats {
-            name: name.into(),
-            reward_mean: reward,
-            reward_ci95: ci,
-            collision_rate: coll,
-            completion_time_mean: time,
-            success_rate: 1.0 - coll,
-            episodes: 100,
-        }
+        MethodStats::drawn(name, (reward, ci), coll, time, 1.0 - coll, 100)
     }
 
     #[test]

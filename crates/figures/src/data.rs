@@ -5,37 +5,48 @@
 //! serialises a NaN (or an infinity) as `null` and reads `null` back as NaN, so a JSON round trip
 //! keeps "not available" (serde_json would otherwise write `null` and then refuse to read it).
 
+use nearmiss_metrics::nan_as_null;
+pub use nearmiss_metrics::Metrics;
 use serde::{Deserialize, Serialize};
 
 /// One method's metrics in one scenario: one group of bars in [`method_bars`](crate::method_bars).
 ///
-/// The field names match `results.json` (`reward_mean`, `reward_ci95`, …).
+/// The metrics are the workspace's one [`Metrics`] type (collision rate a **fraction in [0, 1]**,
+/// drawn as a percentage; completion time in **seconds**; NaN = not available, drawn as no bar);
+/// in JSON its fields sit beside `name`, as in `results.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct MethodStats {
     /// Method name, e.g. `hreil`, `il`, `aggressive`, `timid`, `random` (these five get fixed
     /// colours and display names; any other name is shown as given, with a palette colour).
     pub name: String,
-    /// Average episode reward (reward units, as summed by the environment). NaN = not available.
-    #[serde(with = "nan_as_null")]
-    pub reward_mean: f64,
-    /// Half-width of the 95 % confidence interval of `reward_mean` (same units): the error bar
-    /// spans `reward_mean ± reward_ci95`. NaN = no error bar.
-    #[serde(with = "nan_as_null")]
-    pub reward_ci95: f64,
-    /// Collision rate over the difficult-setting episodes, as a **fraction in [0, 1]**
-    /// (drawn as a percentage). NaN = not available (e.g. no difficult episode).
-    #[serde(with = "nan_as_null")]
-    pub collision_rate: f64,
-    /// Mean completion time over the episodes that reached the destination, in **seconds**.
-    /// NaN = not available (no episode completed).
-    #[serde(with = "nan_as_null")]
-    pub completion_time_mean: f64,
-    /// Fraction of episodes that reached the destination, in [0, 1] (shown under the method's
-    /// name). NaN = not available.
-    #[serde(with = "nan_as_null")]
-    pub success_rate: f64,
-    /// Number of evaluation episodes behind these numbers.
-    pub episodes: usize,
+    /// Its metrics over the evaluation episodes.
+    #[serde(flatten)]
+    pub metrics: Metrics,
+}
+
+impl MethodStats {
+    /// A method with just what its bars draw (the other metrics not available): mean reward
+    /// and its 95 % half-width, collision rate (fraction), completion time (s), success rate
+    /// (fraction), episodes.
+    pub fn drawn(
+        name: &str,
+        reward: (f64, f64),
+        collision_rate: f64,
+        completion_time_mean: f64,
+        success_rate: f64,
+        episodes: usize,
+    ) -> Self {
+        let mut metrics = Metrics::unavailable();
+        (metrics.reward_mean, metrics.reward_ci95) = reward;
+        metrics.collision_rate = collision_rate;
+        metrics.completion_time_mean = completion_time_mean;
+        metrics.success_rate = success_rate;
+        metrics.episodes = episodes;
+        Self {
+            name: name.into(),
+            metrics,
+        }
+    }
 }
 
 /// `mode` value of a [`ProfilePoint`] that was driven by no mode at all (e.g. plain IL, which
@@ -149,45 +160,26 @@ pub struct RatingBar {
 }
 
 /// Serde helper: NaN and infinities are written as `null`; `null` reads back as NaN.
-mod nan_as_null {
-    use serde::{Deserialize, Deserializer, Serializer};
-
-    pub fn serialize<S: Serializer>(value: &f64, serializer: S) -> Result<S::Ok, S::Error> {
-        if value.is_finite() {
-            serializer.serialize_some(value)
-        } else {
-            serializer.serialize_none()
-        }
-    }
-
-    pub fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<f64, D::Error> {
-        Ok(Option::<f64>::deserialize(deserializer)?.unwrap_or(f64::NAN))
-    }
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn nan_round_trips_through_json_as_null() {
+    fn method_stats_flatten_the_metrics_beside_the_name() {
+        let mut metrics = Metrics::unavailable();
+        metrics.reward_mean = -3.5;
+        metrics.episodes = 100;
         let stats = MethodStats {
             name: "timid".into(),
-            reward_mean: -3.5,
-            reward_ci95: f64::NAN,
-            collision_rate: 0.0,
-            completion_time_mean: f64::INFINITY,
-            success_rate: 1.0,
-            episodes: 100,
+            metrics,
         };
         let json = serde_json::to_string(&stats).expect("serialise");
+        assert!(json.contains("\"name\":\"timid\""), "{json}");
         assert!(json.contains("\"reward_ci95\":null"), "{json}");
-        assert!(json.contains("\"completion_time_mean\":null"), "{json}");
         let back: MethodStats = serde_json::from_str(&json).expect("deserialise");
-        assert_eq!(back.reward_mean, -3.5);
-        assert!(back.reward_ci95.is_nan());
-        assert!(back.completion_time_mean.is_nan());
-        assert_eq!(back.episodes, 100);
+        assert_eq!(back.metrics.reward_mean, -3.5);
+        assert!(back.metrics.reward_ci95.is_nan());
+        assert_eq!(back.metrics.episodes, 100);
     }
 
     #[test]

@@ -23,15 +23,14 @@
 //!
 //! ```no_run
 //! use nearmiss_figures::{method_bars, MethodStats};
-//! let methods = vec![MethodStats {
-//!     name: "hreil".into(),
-//!     reward_mean: 12.0,
-//!     reward_ci95: 1.5,
-//!     collision_rate: 0.04,       // fraction; drawn as 4 %
-//!     completion_time_mean: 13.2, // seconds
-//!     success_rate: 0.97,
-//!     episodes: 100,
-//! }];
+//! let methods = vec![MethodStats::drawn(
+//!     "hreil",
+//!     (12.0, 1.5), // mean reward ± 95 % half-width
+//!     0.04,        // collision rate, a fraction; drawn as 4 %
+//!     13.2,        // completion time, seconds
+//!     0.97,        // success rate
+//!     100,         // episodes
+//! )];
 //! method_bars("cross-traffic", &methods, "runs/demo/figures/cross-traffic-bars".as_ref())?;
 //! # Ok::<(), nearmiss_figures::FigureError>(())
 //! ```

@@ -536,7 +536,7 @@ impl Policy for CameraPolicy {
 }
 
 #[cfg(test)]
-mod tests {
+pub(crate) mod tests {
     use super::*;
     use nearmiss_learn::Dataset;
 
@@ -569,11 +569,18 @@ mod tests {
         }
     }
 
-    fn train_into(dir: &Path, scenario: &Scenario) -> CameraTrainSummary {
+    /// A one-epoch camera network of `scenario` in `dir`.
+    pub(crate) fn train_into(dir: &Path, scenario: &Scenario) -> CameraTrainSummary {
+        train_seeded(dir, scenario, TrainConfig::default().seed)
+    }
+
+    /// [`train_into`] from initialisation and shuffling seed `seed`.
+    pub(crate) fn train_seeded(dir: &Path, scenario: &Scenario, seed: u64) -> CameraTrainSummary {
         let config = TrainConfig {
             max_epochs: 1,
             batch_size: 16,
             validation_fraction: 0.25,
+            seed,
             ..TrainConfig::default()
         };
         let layers = CameraLayers {

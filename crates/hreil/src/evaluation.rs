@@ -1,7 +1,7 @@
 //! Evaluating the compared methods of the paper on the same episodes.
 //!
 //! Every method drives through the same high-level environment P_h^{t_s}: `hreil` chooses a
-//! mode with the trained PPO policy (sampled from it with the episode's own switcher stream,
+//! mode with the trained PPO policy (sampled from it with the episode's own mode-choice stream,
 //! as PPO trained it; with `greedy`, its most probable mode), a mode's name keeps that mode
 //! throughout (the paper's Aggressive and Timid: one branch of the CoIL network), `random`
 //! draws a mode uniformly at every decision, and `il` is the plain IL network as the only
@@ -10,9 +10,11 @@
 //! every method (common random numbers: every random process of the episode has its own
 //! stream, see `nearmiss_scenarios::rng`).
 
-use crate::high_level::{driving_env, HighLevelError, ModeSet};
+use crate::camera_high_level::{feature_env, load_camera_modes, FeatureEnv};
+use crate::camera_model::CameraModel;
+use crate::high_level::{driving_env, HighLevelEnv, HighLevelError, LowLevelEnv, Mode, ModeSet};
+use crate::high_level_policy::{HighLevelInput, HighLevelModel, HighLevelModelError};
 use crate::low_level::{LowLevelModel, ModelError};
-use crate::switcher::{SwitcherError, SwitcherModel};
 use nearmiss_learn::ppo::PpoPolicy;
 use nearmiss_scenarios::rng::{episode_rng, Process};
 use nearmiss_scenarios::{
@@ -27,7 +29,7 @@ use std::sync::Arc;
 /// One compared method.
 #[derive(Clone, Debug)]
 pub enum Method {
-    /// H-ReIL: the PPO switcher over the learned modes.
+    /// H-ReIL: the PPO high-level policy over the learned modes.
     Hreil(Box<PpoPolicy>),
     /// Keep mode `index` throughout.
     Mode(usize),
@@ -45,7 +47,7 @@ pub struct Models {
     /// The plain IL baseline.
     pub il: Option<LowLevelModel>,
     /// The high-level policy.
-    pub hreil: Option<SwitcherModel>,
+    pub hreil: Option<HighLevelModel>,
 }
 
 impl Models {
@@ -56,7 +58,7 @@ impl Models {
         coil: Option<&Path>,
         il: Option<&Path>,
         hreil: Option<&Path>,
-    ) -> Result<Self, SwitcherError> {
+    ) -> Result<Self, HighLevelModelError> {
         let coil_model = coil.map(|d| LowLevelModel::load(d, scenario)).transpose()?;
         if let (Some(m), Some(d)) = (&coil_model, coil) {
             if m.card.kind != "branched" {
@@ -80,13 +82,80 @@ impl Models {
             }
         }
         let hl = hreil
-            .map(|d| SwitcherModel::load(d, scenario))
+            .map(|d| HighLevelModel::load(d, scenario))
             .transpose()?;
-        if let Some(h) = &hl {
+        if let (Some(h), Some(d)) = (&hl, hreil) {
+            if h.input != HighLevelInput::State {
+                return Err(ModelError::Mismatch {
+                    path: d.display().to_string(),
+                    message: "this high-level policy reads a camera network's features: \
+                              evaluate it with its camera model"
+                        .into(),
+                }
+                .into());
+            }
             h.check_low_level(coil)?;
         }
         Ok(Self {
             coil: coil_model,
+            il: il_model,
+            hreil: hl,
+        })
+    }
+}
+
+/// The trained models of one camera scenario.
+#[derive(Clone, Debug)]
+pub struct CameraModels {
+    /// The branched camera network: the modes.
+    pub modes: CameraModel,
+    /// The plain camera IL baseline.
+    pub il: Option<CameraModel>,
+    /// The high-level policy on the features of `modes`.
+    pub hreil: Option<HighLevelModel>,
+}
+
+impl CameraModels {
+    /// Loads the camera networks in `modes` and `il` and the high-level policy in `hreil`,
+    /// checking each against `scenario`, their kinds, and that the policy was trained on the
+    /// features of these modes.
+    pub fn load(
+        scenario: &Scenario,
+        modes: &Path,
+        il: Option<&Path>,
+        hreil: Option<&Path>,
+    ) -> Result<Self, HighLevelModelError> {
+        let modes_model = load_camera_modes(modes, scenario)?;
+        let il_model = il.map(|d| CameraModel::load(d, scenario)).transpose()?;
+        if let (Some(m), Some(d)) = (&il_model, il) {
+            if m.card.kind != "plain" {
+                return Err(ModelError::Mismatch {
+                    path: d.display().to_string(),
+                    message: "expected the plain camera IL network (train-il --camera --plain), \
+                              found a branched one"
+                        .into(),
+                }
+                .into());
+            }
+        }
+        let hl = hreil
+            .map(|d| HighLevelModel::load(d, scenario))
+            .transpose()?;
+        if let (Some(h), Some(d)) = (&hl, hreil) {
+            if h.input != HighLevelInput::CameraFeatures {
+                return Err(ModelError::Mismatch {
+                    path: d.display().to_string(),
+                    message: "this high-level policy reads the state observation, not a camera \
+                              network's features: train it with train-high-level --low-level \
+                              CAMERA_MODEL"
+                        .into(),
+                }
+                .into());
+            }
+            h.check_low_level(Some(modes))?;
+        }
+        Ok(Self {
+            modes: modes_model,
             il: il_model,
             hreil: hl,
         })
@@ -217,6 +286,24 @@ pub fn methods(
     models: &Models,
     names: &[String],
 ) -> Result<Vec<(String, Method)>, EvalError> {
+    parse_methods(scenario, models.hreil.as_ref(), models.il.is_some(), names)
+}
+
+/// Parses method names into methods over camera `models`.
+pub fn camera_methods(
+    scenario: &Scenario,
+    models: &CameraModels,
+    names: &[String],
+) -> Result<Vec<(String, Method)>, EvalError> {
+    parse_methods(scenario, models.hreil.as_ref(), models.il.is_some(), names)
+}
+
+fn parse_methods(
+    scenario: &Scenario,
+    hreil: Option<&HighLevelModel>,
+    has_il: bool,
+    names: &[String],
+) -> Result<Vec<(String, Method)>, EvalError> {
     let modes = scenario.spec.mode_names();
     names
         .iter()
@@ -227,17 +314,13 @@ pub fn methods(
             };
             let m = match n.as_str() {
                 "hreil" => {
-                    let h = models
-                        .hreil
-                        .as_ref()
-                        .ok_or_else(|| need("the high-level model (train-hl)"))?;
+                    let h = hreil.ok_or_else(|| need("the high-level model (train-high-level)"))?;
                     Method::Hreil(Box::new(h.policy.clone()))
                 }
                 "il" => {
-                    models
-                        .il
-                        .as_ref()
-                        .ok_or_else(|| need("the plain IL model (train-il --plain)"))?;
+                    if !has_il {
+                        return Err(need("the plain IL model (train-il --plain)"));
+                    }
                     Method::Il
                 }
                 "random" => Method::Random,
@@ -274,6 +357,65 @@ pub fn evaluate(
         .or(models.hreil.as_ref().map(|h| h.decision_steps))
         .unwrap_or(scenario.spec.decision_steps)
         .max(1);
+    evaluate_with(scenario, methods, config, |method| {
+        driving_env(
+            scenario,
+            config.setting,
+            mode_set(scenario, models, method),
+            t_s,
+        )
+    })
+}
+
+/// [`evaluate`] of camera models: every method drives from the camera network's features
+/// (computed once per step), H-ReIL's high-level policy reads the same features.
+pub fn evaluate_camera(
+    scenario: &Arc<Scenario>,
+    models: &CameraModels,
+    methods: &[(String, Method)],
+    config: &EvalConfig,
+) -> Result<Vec<MethodResult>, EvalError> {
+    let t_s = config
+        .decision_steps
+        .or(models.hreil.as_ref().map(|h| h.decision_steps))
+        .unwrap_or(scenario.spec.decision_steps)
+        .max(1);
+    evaluate_with(scenario, methods, config, |method| {
+        let model = match (method, &models.il) {
+            (Method::Il, Some(il)) => il,
+            _ => &models.modes,
+        };
+        feature_env(scenario, config.setting, model, t_s)
+    })
+}
+
+/// A low-level environment that is a driving scenario underneath (what a recording and an
+/// episode's summary read).
+pub trait DrivingEnv: LowLevelEnv {
+    /// The driving environment.
+    fn driving(&self) -> &Env;
+}
+
+impl DrivingEnv for Env {
+    fn driving(&self) -> &Env {
+        self
+    }
+}
+
+impl DrivingEnv for FeatureEnv {
+    fn driving(&self) -> &Env {
+        FeatureEnv::driving(self)
+    }
+}
+
+/// [`evaluate`] over any high-level environment: `make_env(method)` gives a fresh copy of
+/// the environment `method` drives in (one per group of episodes, in parallel).
+pub fn evaluate_with<E: DrivingEnv, M: Mode<E>>(
+    scenario: &Arc<Scenario>,
+    methods: &[(String, Method)],
+    config: &EvalConfig,
+    make_env: impl Fn(&Method) -> HighLevelEnv<E, M> + Sync,
+) -> Result<Vec<MethodResult>, EvalError> {
     methods
         .iter()
         .map(|(name, method)| {
@@ -281,12 +423,7 @@ pub fn evaluate(
             let per_group: Vec<Result<Vec<EpisodeOutcome>, _>> = groups
                 .par_iter()
                 .map(|&g| {
-                    let mut env = driving_env(
-                        scenario,
-                        config.setting,
-                        mode_set(scenario, models, method),
-                        t_s,
-                    );
+                    let mut env = make_env(method);
                     let mut policy = match method {
                         Method::Hreil(p) => Some((**p).clone()),
                         _ => None,
@@ -335,8 +472,8 @@ pub fn evaluate(
 
 type EpisodeOutcome = (EpisodeSummary, Vec<u64>, Option<Recording>);
 
-fn run_one(
-    env: &mut crate::high_level::DrivingHighLevelEnv,
+fn run_one<E: DrivingEnv, M: Mode<E>>(
+    env: &mut HighLevelEnv<E, M>,
     method: &Method,
     mut policy: Option<&mut PpoPolicy>,
     seed: u64,
@@ -344,8 +481,13 @@ fn run_one(
     record: bool,
     greedy: bool,
 ) -> Result<EpisodeOutcome, HighLevelError> {
-    let name = env.low_level().scenario().episodes_of().to_string();
-    let mut switch_rng = episode_rng(seed, &name, episode, Process::Switcher);
+    let name = env
+        .low_level()
+        .driving()
+        .scenario()
+        .episodes_of()
+        .to_string();
+    let mut switch_rng = episode_rng(seed, &name, episode, Process::ModeChoice);
     env.reset_episode(seed, episode);
     let n_modes = env.mode_count();
     let mut counts = vec![0u64; n_modes.max(2)];
@@ -354,7 +496,7 @@ fn run_one(
     loop {
         let mode = match method {
             Method::Hreil(_) => policy.as_deref_mut().map_or(0, |p| {
-                let obs = &env.low_level().observation().values;
+                let obs = env.low_level().values();
                 if greedy {
                     p.greedy(obs)
                 } else {
@@ -368,15 +510,15 @@ fn run_one(
         if !matches!(method, Method::Il) {
             counts[mode] += 1;
         }
-        let out = env.step_observed(mode, |e: &Env| {
+        let out = env.step_observed(mode, |e: &E| {
             if record {
-                steps.push(trajectory_step(e, mode));
+                steps.push(trajectory_step(e.driving(), mode));
             }
         })?;
         reward += out.reward;
         low_steps += out.low_level_steps;
         if out.terminated || out.truncated {
-            let i = env.low_level().info();
+            let i = env.low_level().driving().info();
             let summary = EpisodeSummary {
                 episode,
                 setting: i.setting,
@@ -486,38 +628,20 @@ pub fn is_difficult(r: &Recording) -> bool {
     r.summary.setting == Setting::Difficult.as_str()
 }
 
-/// A method's line in `results.json`.
+/// A method's line in `results.json`: its [`Metrics`] and how often it chose each mode.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct MethodSummary {
-    /// Mean episode reward.
-    pub reward_mean: f64,
-    /// Half-width of its 95 % confidence interval.
-    pub reward_ci95: f64,
-    /// Collisions over difficult-setting episodes.
-    pub collision_rate: f64,
-    /// Mean time of the episodes that reached the destination, seconds.
-    pub completion_time_mean: f64,
-    /// Episodes that reached the destination, over all.
-    pub success_rate: f64,
-    /// Episodes evaluated.
-    pub episodes: usize,
-    /// Of which in the difficult setting.
-    pub difficult_episodes: usize,
+    /// The paper's metrics (their fields sit directly in the line).
+    #[serde(flatten)]
+    pub metrics: Metrics,
     /// Share of decisions per mode (empty for `il`).
     pub mode_share: Vec<f64>,
 }
 
 impl From<&MethodResult> for MethodSummary {
     fn from(r: &MethodResult) -> Self {
-        let m = &r.metrics;
         Self {
-            reward_mean: m.reward_mean,
-            reward_ci95: m.reward_ci95,
-            collision_rate: m.collision_rate,
-            completion_time_mean: m.completion_time_mean,
-            success_rate: m.success_rate,
-            episodes: m.episodes,
-            difficult_episodes: m.difficult_episodes,
+            metrics: r.metrics,
             mode_share: if r.name == "il" {
                 Vec::new()
             } else {

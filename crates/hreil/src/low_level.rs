@@ -241,7 +241,7 @@ pub(crate) fn training_csv(names: &[String], log: &[nearmiss_learn::EpochLog]) -
 }
 
 /// Writes a model directory: weights, training log, card. The very bytes about to be written
-/// go through the loader first, so that a card that `run --policy mode:…` or `train-hl` would
+/// go through the loader first, so that a card that `run --policy mode:…` or `train-high-level` would
 /// refuse is never written ([`ModelError::Unloadable`], and nothing is written).
 fn write_model(
     out: &Path,

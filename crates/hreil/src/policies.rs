@@ -5,9 +5,9 @@
 //! - `il:DIR`: the plain IL network trained into DIR;
 //! - `mode:DIR:NAME`: branch NAME of the branched network trained into DIR (a state or a
 //!   camera network: the card says which);
-//! - `hreil:RUN`: H-ReIL as one driving policy: the switcher of `RUN/models/hreil` picks a mode
+//! - `hreil:RUN`: H-ReIL as one driving policy: the high-level policy of `RUN/models/hreil` picks a mode
 //!   every t_s steps (sampled from its policy, as `nearmiss eval` does), and that mode of
-//!   `RUN/models/coil` (or the experts, for a switcher trained over them) drives.
+//!   `RUN/models/coil` (or the experts, for a high-level policy trained over them) drives.
 
 use crate::low_level::{LearnedPolicy, LowLevelModel, ModelError};
 use nearmiss_scenarios::{Policy, Scenario};
@@ -16,15 +16,15 @@ use std::sync::Arc;
 
 /// A named policy, ready to make copies (one per worker).
 pub enum PolicySource {
-    /// Built by the scenario (experts and their switchers).
+    /// Built by the scenario (experts and their rule-based mode switchers).
     Scenario(Arc<Scenario>, String),
     /// A learned network's branch.
     Learned(LearnedPolicy),
     /// A learned camera network's branch.
     Camera(Box<crate::camera_model::CameraPolicy>),
-    /// H-ReIL: a switcher over modes.
+    /// H-ReIL: a high-level policy over modes.
     Hreil(
-        Box<crate::switcher::SwitcherModel>,
+        Box<crate::high_level_policy::HighLevelModel>,
         crate::high_level::ModeSet,
     ),
 }
@@ -36,10 +36,10 @@ impl PolicySource {
             PolicySource::Scenario(s, name) => s.named_policy(name).expect("checked in resolve"),
             PolicySource::Learned(p) => Box::new(p.clone()),
             PolicySource::Camera(p) => Box::new((**p).clone()),
-            PolicySource::Hreil(switcher, modes) => Box::new(Switched {
-                switcher: switcher.policy.clone(),
+            PolicySource::Hreil(high_level, modes) => Box::new(Switched {
+                high_level: high_level.policy.clone(),
                 modes: modes.make(),
-                decision_steps: switcher.decision_steps.max(1),
+                decision_steps: high_level.decision_steps.max(1),
                 mode: 0,
                 left: 0,
             }),
@@ -47,11 +47,11 @@ impl PolicySource {
     }
 }
 
-/// H-ReIL as one low-level policy: every `decision_steps` steps the switcher samples a mode
+/// H-ReIL as one low-level policy: every `decision_steps` steps the high-level policy samples a mode
 /// from the observation (its draw comes first from the policy's generator), then that mode
 /// acts while the others observe, as in the high-level environment.
 struct Switched {
-    switcher: nearmiss_learn::ppo::PpoPolicy,
+    high_level: nearmiss_learn::ppo::PpoPolicy,
     modes: Vec<Box<dyn Policy>>,
     decision_steps: u32,
     mode: usize,
@@ -75,7 +75,7 @@ impl Policy for Switched {
         if self.left == 0 {
             let u = rng.random::<f64>();
             self.mode = self
-                .switcher
+                .high_level
                 .sample(&obs.values, u)
                 .0
                 .min(self.modes.len() - 1);
@@ -113,9 +113,9 @@ pub enum PolicyError {
     /// A scenario policy name that is malformed (`noisy:SD:MODE` with a bad SD or mode).
     #[error(transparent)]
     Named(#[from] nearmiss_scenarios::PolicyNameError),
-    /// An H-ReIL run's switcher could not be loaded.
+    /// An H-ReIL run's high-level policy could not be loaded.
     #[error(transparent)]
-    Switcher(Box<crate::switcher::SwitcherError>),
+    HighLevelModel(Box<crate::high_level_policy::HighLevelModelError>),
     /// An H-ReIL run's modes could not be loaded.
     #[error(transparent)]
     HighLevel(Box<crate::high_level::HighLevelError>),
@@ -167,13 +167,14 @@ pub fn resolve(scenario: &Arc<Scenario>, name: &str) -> Result<PolicySource, Pol
     }
     if let Some(run) = name.strip_prefix("hreil:") {
         let run = Path::new(run);
-        let switcher = crate::switcher::SwitcherModel::load(&run.join("models/hreil"), scenario)
-            .map_err(|e| PolicyError::Switcher(Box::new(e)))?;
+        let high_level =
+            crate::high_level_policy::HighLevelModel::load(&run.join("models/hreil"), scenario)
+                .map_err(|e| PolicyError::HighLevelModel(Box::new(e)))?;
         let coil = run.join("models/coil");
-        let low = switcher.low_level.dir.as_ref().map(|_| coil.as_path());
+        let low = high_level.low_level.dir.as_ref().map(|_| coil.as_path());
         let modes = crate::high_level::ModeSet::load(scenario, low)
             .map_err(|e| PolicyError::HighLevel(Box::new(e)))?;
-        return Ok(PolicySource::Hreil(Box::new(switcher), modes));
+        return Ok(PolicySource::Hreil(Box::new(high_level), modes));
     }
     if let Some(rest) = name.strip_prefix("mode:") {
         if let Some((dir, mode)) = rest.rsplit_once(':') {
@@ -193,7 +194,7 @@ impl PolicyError {
             PolicyError::Unknown { .. } | PolicyError::NoBranch { .. } => true,
             PolicyError::Named(e) => e.is_user_error(),
             PolicyError::Model(e) => e.is_user_error(),
-            PolicyError::Switcher(e) => e.is_user_error(),
+            PolicyError::HighLevelModel(e) => e.is_user_error(),
             PolicyError::HighLevel(e) => e.is_user_error(),
         }
     }

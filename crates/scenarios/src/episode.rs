@@ -5,6 +5,9 @@ use crate::observation::Observation;
 use crate::policy::Policy;
 use crate::rng::{episode_rng, Process};
 use crate::scenario::Scenario;
+/// The paper's metrics over a set of episodes (one type across the workspace).
+pub use nearmiss_metrics::Metrics;
+use nearmiss_metrics::{Episode, Outcome};
 use rayon::prelude::*;
 use std::sync::Arc;
 
@@ -123,71 +126,14 @@ where
         .collect()
 }
 
-/// The paper's metrics over a set of episodes.
-#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
-pub struct Metrics {
-    /// Number of episodes.
-    pub episodes: usize,
-    /// Mean episode reward.
-    pub reward_mean: f64,
-    /// Half-width of the 95 % confidence interval of the mean reward (1.96 · s / √n).
-    pub reward_ci95: f64,
-    /// Collisions over difficult-setting episodes (NaN if there were none).
-    pub collision_rate: f64,
-    /// Episodes that reached the destination, over all episodes.
-    pub success_rate: f64,
-    /// Mean simulated time of the episodes that reached the destination, seconds.
-    pub completion_time_mean: f64,
-    /// Difficult-setting episodes.
-    pub difficult_episodes: usize,
-    /// Collisions over easy-setting episodes.
-    pub easy_collision_rate: f64,
-}
-
-impl Metrics {
-    /// Summarises `episodes`.
-    pub fn of(episodes: &[EpisodeSummary]) -> Self {
-        let n = episodes.len();
-        let mean = |xs: &mut dyn Iterator<Item = f64>| {
-            let (s, k) = xs.fold((0.0, 0usize), |(s, k), x| (s + x, k + 1));
-            if k == 0 {
-                f64::NAN
-            } else {
-                s / k as f64
-            }
-        };
-        let reward_mean = mean(&mut episodes.iter().map(|e| e.reward));
-        let var = if n > 1 {
-            episodes
-                .iter()
-                .map(|e| (e.reward - reward_mean).powi(2))
-                .sum::<f64>()
-                / (n - 1) as f64
-        } else {
-            0.0
-        };
-        let rate = |s: Setting| {
-            mean(
-                &mut episodes
-                    .iter()
-                    .filter(|e| e.setting == s)
-                    .map(|e| e.collision as u8 as f64),
-            )
-        };
-        Self {
-            episodes: n,
-            reward_mean,
-            reward_ci95: 1.96 * (var / n.max(1) as f64).sqrt(),
-            collision_rate: rate(Setting::Difficult),
-            success_rate: mean(&mut episodes.iter().map(|e| e.destination as u8 as f64)),
-            completion_time_mean: mean(
-                &mut episodes.iter().filter(|e| e.destination).map(|e| e.time),
-            ),
-            difficult_episodes: episodes
-                .iter()
-                .filter(|e| e.setting == Setting::Difficult)
-                .count(),
-            easy_collision_rate: rate(Setting::Easy),
+impl Episode for EpisodeSummary {
+    fn outcome(&self) -> Outcome {
+        Outcome {
+            reward: self.reward,
+            difficult: self.setting == Setting::Difficult,
+            collision: self.collision,
+            destination: self.destination,
+            time: self.time,
         }
     }
 }

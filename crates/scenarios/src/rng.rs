@@ -64,8 +64,8 @@ pub enum Process {
     Policy,
     /// The expert that labels demonstrations driven by another policy.
     Labeller,
-    /// The random mode switcher of the evaluation.
-    Switcher,
+    /// Which mode drives: the Random method's draws and H-ReIL's samples from its policy.
+    ModeChoice,
     /// Camera `i`'s detector errors, per step.
     Detector(usize),
     /// Which situation a hard-case training episode starts from ([`crate::params::Situations`]).
@@ -84,7 +84,7 @@ impl Process {
             Process::Noise(i) => (5, i),
             Process::Policy => (6, 0),
             Process::Labeller => (7, 0),
-            Process::Switcher => (8, 0),
+            Process::ModeChoice => (8, 0),
             Process::Detector(i) => (9, i),
             Process::Situation => (10, 0),
         };

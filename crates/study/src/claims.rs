@@ -5,7 +5,8 @@
 //! by episode index: pairing removes the episode-to-episode variance the methods share, which an
 //! unpaired comparison would wrongly count as noise.
 
-use serde::{Deserialize, Deserializer, Serialize, Serializer};
+use nearmiss_metrics::nan_as_null;
+use serde::{Deserialize, Serialize};
 use statrs::distribution::{Binomial, ContinuousCDF, DiscreteCDF, Normal, StudentsT};
 
 /// Name of the method whose claims are checked.
@@ -408,31 +409,18 @@ fn t_stats(values: &[f64]) -> Option<TStats> {
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Spread {
     /// Mean of the values used; NaN when none.
-    #[serde(serialize_with = "ser_nullable", deserialize_with = "de_nullable")]
+    #[serde(with = "nan_as_null")]
     pub mean: f64,
     /// 95 % Student t interval of the mean; `None` with fewer than 2 values.
     pub ci95: Option<(f64, f64)>,
     /// Smallest value used; NaN when none.
-    #[serde(serialize_with = "ser_nullable", deserialize_with = "de_nullable")]
+    #[serde(with = "nan_as_null")]
     pub min: f64,
     /// Largest value used; NaN when none.
-    #[serde(serialize_with = "ser_nullable", deserialize_with = "de_nullable")]
+    #[serde(with = "nan_as_null")]
     pub max: f64,
     /// Count of values used (the finite ones).
     pub n: usize,
-}
-
-fn ser_nullable<S: Serializer>(v: &f64, s: S) -> Result<S::Ok, S::Error> {
-    if v.is_finite() {
-        s.serialize_f64(*v)
-    } else {
-        s.serialize_none()
-    }
-}
-
-/// `null` (how a non-finite number is written) as NaN.
-pub(crate) fn de_nullable<'de, D: Deserializer<'de>>(d: D) -> Result<f64, D::Error> {
-    Ok(Option::<f64>::deserialize(d)?.unwrap_or(f64::NAN))
 }
 
 /// Spread of per-seed values. Ignores NaN (and infinite) values, e.g. a seed where a metric was

@@ -1,6 +1,6 @@
 //! What decides a study's results: the presets and the seed plan.
 
-use nearmiss_hreil::switcher::SwitcherConfig;
+use nearmiss_hreil::high_level_policy::HighLevelConfig;
 use nearmiss_learn::TrainConfig;
 use nearmiss_scenarios::seeds::{coil_index, dagger_index, Purpose, SeedPlan};
 use serde::{Deserialize, Serialize};
@@ -41,7 +41,8 @@ pub struct StudyConfig {
     /// The plain IL baseline's training (its seed comes from the seed plan).
     pub plain_imitation: TrainConfig,
     /// The high-level policy's training (its seed comes from the seed plan).
-    pub switcher: SwitcherConfig,
+    #[serde(alias = "switcher")]
+    pub high_level: HighLevelConfig,
     /// Evaluation episodes per method and scenario (the paper: 100).
     pub eval_episodes: u64,
     /// Runs per method for Cross Traffic's completion-rate curve (the paper: 500).
@@ -61,12 +62,14 @@ pub struct StudyConfig {
     /// every state, and the CoIL network (not the plain IL baseline) trains on both sets.
     #[serde(default)]
     pub noise_injection: BTreeMap<String, f64>,
-    /// PPO timesteps per scenario where they differ from `switcher.ppo.total_timesteps`.
-    pub switcher_timesteps: BTreeMap<String, u64>,
+    /// PPO timesteps per scenario where they differ from `high_level.ppo.total_timesteps`.
+    #[serde(alias = "switcher_timesteps")]
+    pub high_level_timesteps: BTreeMap<String, u64>,
     /// PPO runs from different initialisations (`ppo[k]`); the one with the best training
     /// return over its last updates is kept.
     #[serde(default = "one")]
-    pub switcher_restarts: u32,
+    #[serde(alias = "switcher_restarts")]
+    pub high_level_restarts: u32,
     /// CoIL trainings of the last round from different initialisations (`coil-training`
     /// restarts), per scenario (absent: one). Each restart's learned modes drive the
     /// `selection` episodes beside their experts; the network closest to the experts is kept.
@@ -122,9 +125,9 @@ impl StudyConfig {
     }
 
     /// The high-level training configuration for `scenario`, seeded from the plan.
-    pub fn switcher_for(&self, scenario: &str) -> SwitcherConfig {
-        let mut c = self.switcher.clone();
-        if let Some(&t) = self.switcher_timesteps.get(scenario) {
+    pub fn high_level_for(&self, scenario: &str) -> HighLevelConfig {
+        let mut c = self.high_level.clone();
+        if let Some(&t) = self.high_level_timesteps.get(scenario) {
             c.ppo.total_timesteps = t;
         }
         c.ppo.seed = self.seed_of(Purpose::Ppo, scenario, 0);
@@ -182,7 +185,7 @@ impl StudyConfig {
             .iter()
             .map(|(name, modes)| {
                 let mut t = plan.table(name, *modes, self.rounds(name), self.coil_restarts(name));
-                for k in 1..self.switcher_restarts {
+                for k in 1..self.high_level_restarts {
                     t.insert(
                         format!("ppo[{k}]"),
                         plan.seed(Purpose::Ppo, name, u64::from(k)),
@@ -200,8 +203,8 @@ impl StudyConfig {
     /// at some seeds (expert < 1 %); with 5,000 demonstrations per mode and the cosine rate it
     /// stayed within 2 points at every seed tried. Merge gets 10,000 and a higher peak rate.
     pub fn quick(seed: u64) -> Self {
-        let mut switcher = SwitcherConfig::default();
-        switcher.ppo.total_timesteps = 200_000;
+        let mut high_level = HighLevelConfig::default();
+        high_level.ppo.total_timesteps = 200_000;
         let imitation = TrainConfig {
             max_epochs: 20,
             samples_per_epoch: 400_000,
@@ -228,14 +231,14 @@ impl StudyConfig {
             plain_imitation,
             imitation,
             scenario_imitation: BTreeMap::from([("merge".to_string(), merge)]),
-            switcher,
+            high_level,
             eval_episodes: 1_000,
             completion_runs: 500,
             recorded_episodes: 40,
             dagger_rounds: BTreeMap::new(),
             noise_injection: BTreeMap::from([("merge".to_string(), 0.02)]),
-            switcher_timesteps: BTreeMap::from([("merge".to_string(), 1_000_000)]),
-            switcher_restarts: 3,
+            high_level_timesteps: BTreeMap::from([("merge".to_string(), 1_000_000)]),
+            high_level_restarts: 3,
             coil_restarts: BTreeMap::from([("merge".to_string(), 3)]),
             human_demonstrations: BTreeMap::new(),
             seeds: BTreeMap::new(),
@@ -257,8 +260,8 @@ impl StudyConfig {
         };
         c.scenario_imitation.clear();
         c.plain_imitation = TrainConfig::default();
-        c.switcher.ppo.total_timesteps = 1_000_000;
-        c.switcher_timesteps = BTreeMap::from([("merge".to_string(), 2_000_000)]);
+        c.high_level.ppo.total_timesteps = 1_000_000;
+        c.high_level_timesteps = BTreeMap::from([("merge".to_string(), 2_000_000)]);
         c
     }
 }
@@ -284,7 +287,7 @@ mod tests {
                 assert_eq!(plan.training_purpose_of(c.eval_seed(s), s, 2), None);
                 assert_eq!(table["evaluation[0]"], c.eval_seed(s));
                 // What the stages use is what the table records.
-                assert_eq!(table["ppo[0]"], c.switcher_for(s).ppo.seed);
+                assert_eq!(table["ppo[0]"], c.high_level_for(s).ppo.seed);
                 assert_eq!(table["coil-training[0]"], c.coil_training(s, 0).seed);
                 assert_eq!(table["il-training[0]"], c.il_training(s).seed);
                 assert_eq!(table["selection[0]"], c.selection_seed(s));

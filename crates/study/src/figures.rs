@@ -4,7 +4,7 @@ use crate::config::{StudyConfig, METHODS};
 use crate::pipeline::{io, StudyError};
 use nearmiss_figures as fig;
 use nearmiss_hreil::evaluation::{self, is_difficult, EvalConfig, MethodResult, Models, Recording};
-use nearmiss_hreil::switcher::run_paths;
+use nearmiss_hreil::high_level_policy::run_paths;
 use nearmiss_scenarios::seeds::Purpose;
 use nearmiss_scenarios::{Env, Scenario, SettingChoice};
 use nearmiss_sim::{Body, EntityKind};
@@ -12,15 +12,9 @@ use std::path::Path;
 use std::sync::Arc;
 
 fn stats(r: &MethodResult) -> fig::MethodStats {
-    let m = &r.metrics;
     fig::MethodStats {
         name: r.name.clone(),
-        reward_mean: m.reward_mean,
-        reward_ci95: m.reward_ci95,
-        collision_rate: m.collision_rate,
-        completion_time_mean: m.completion_time_mean,
-        success_rate: m.success_rate,
-        episodes: m.episodes,
+        metrics: r.metrics,
     }
 }
 

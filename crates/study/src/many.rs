@@ -5,12 +5,12 @@
 //! separate tasks: every purpose's seed is a hash of (master seed, purpose, scenario, index),
 //! so a scenario's study does not depend on which other scenarios ran beside it.
 
-use crate::claims::de_nullable;
 use crate::claims::{spread, tally, Claim, Spread, Verdict, VerdictCounts};
 use crate::config::{StudyConfig, METHODS};
 use crate::modes::ModeCheck;
 use crate::pipeline::{io, run_study, StudyError, StudyEvent, StudyOutcome};
 use crate::report::{mode_checks, verdict_mark};
+use nearmiss_metrics::Metrics;
 use serde::Serialize;
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -86,23 +86,6 @@ pub struct SeedsSummary {
     pub scenarios: Vec<ScenarioAcrossSeeds>,
 }
 
-/// A method's metrics as the summary uses them (non-finite ones are `null` in JSON).
-#[derive(Clone, Copy, Debug, serde::Deserialize)]
-pub struct MethodMetrics {
-    /// Mean episode reward.
-    #[serde(deserialize_with = "de_nullable")]
-    pub reward_mean: f64,
-    /// Collisions over difficult episodes.
-    #[serde(deserialize_with = "de_nullable")]
-    pub collision_rate: f64,
-    /// Mean completion time, seconds.
-    #[serde(deserialize_with = "de_nullable")]
-    pub completion_time_mean: f64,
-    /// Episodes that reached the destination, over all.
-    #[serde(deserialize_with = "de_nullable")]
-    pub success_rate: f64,
-}
-
 /// What the multi-seed summary needs of one scenario of one study: taken from a study just run
 /// ([`StudyRecord::of`]) or read back from its `results.json` ([`StudyRecord::load`]).
 #[derive(Clone, Debug)]
@@ -110,7 +93,7 @@ pub struct ScenarioRecord {
     /// Scenario name.
     pub name: String,
     /// Every method's metrics, in the study's method order.
-    pub methods: Vec<(String, MethodMetrics)>,
+    pub methods: Vec<(String, Metrics)>,
     /// The claims, checked.
     pub claims: Vec<Claim>,
     /// The learned modes against their experts.
@@ -133,7 +116,7 @@ pub struct StudyRecord {
 /// The `results.json` fields a record is read from.
 #[derive(serde::Deserialize)]
 struct ResultsFile {
-    scenarios: BTreeMap<String, BTreeMap<String, MethodMetrics>>,
+    scenarios: BTreeMap<String, BTreeMap<String, Metrics>>,
     #[serde(default)]
     modes: BTreeMap<String, Vec<ModeCheck>>,
     claims: BTreeMap<String, Vec<Claim>>,
@@ -155,17 +138,7 @@ impl StudyRecord {
                     methods: s
                         .results
                         .iter()
-                        .map(|r| {
-                            (
-                                r.name.clone(),
-                                MethodMetrics {
-                                    reward_mean: r.metrics.reward_mean,
-                                    collision_rate: r.metrics.collision_rate,
-                                    completion_time_mean: r.metrics.completion_time_mean,
-                                    success_rate: r.metrics.success_rate,
-                                },
-                            )
-                        })
+                        .map(|r| (r.name.clone(), r.metrics))
                         .collect(),
                     claims: s.claims.clone(),
                     modes: mode_checks(s),
@@ -209,7 +182,7 @@ impl StudyRecord {
                             path.display()
                         ))
                     })?;
-                let mut methods: Vec<(String, MethodMetrics)> = r.scenarios[&name]
+                let mut methods: Vec<(String, Metrics)> = r.scenarios[&name]
                     .iter()
                     .map(|(m, v)| (m.clone(), *v))
                     .collect();
@@ -349,7 +322,7 @@ pub fn summarise(records: &[StudyRecord]) -> SeedsSummary {
             .methods
             .iter()
             .map(|(method, _)| {
-                let values = |f: &dyn Fn(&MethodMetrics) -> f64| {
+                let values = |f: &dyn Fn(&Metrics) -> f64| {
                     let v: Vec<f64> = records
                         .iter()
                         .filter_map(|r| {

@@ -3,6 +3,7 @@
 //! episodes) and complete within [`TIME_BOUND`] of its expert's time.
 
 use nearmiss_hreil::evaluation::MethodResult;
+use nearmiss_metrics::nan_as_null;
 use serde::{Deserialize, Serialize};
 
 /// The largest allowed |learned − expert| collision rate (difficult episodes), as a fraction.
@@ -16,28 +17,28 @@ pub struct ModeCheck {
     /// Mode name.
     pub mode: String,
     /// The expert's collision rate over difficult episodes.
-    #[serde(deserialize_with = "crate::claims::de_nullable")]
+    #[serde(deserialize_with = "nan_as_null::deserialize")]
     pub expert_collision_rate: f64,
     /// The learned mode's.
-    #[serde(deserialize_with = "crate::claims::de_nullable")]
+    #[serde(deserialize_with = "nan_as_null::deserialize")]
     pub learned_collision_rate: f64,
     /// The expert's mean completion time, seconds.
-    #[serde(deserialize_with = "crate::claims::de_nullable")]
+    #[serde(deserialize_with = "nan_as_null::deserialize")]
     pub expert_completion_time: f64,
     /// The learned mode's.
-    #[serde(deserialize_with = "crate::claims::de_nullable")]
+    #[serde(deserialize_with = "nan_as_null::deserialize")]
     pub learned_completion_time: f64,
     /// The expert's success rate.
-    #[serde(deserialize_with = "crate::claims::de_nullable")]
+    #[serde(deserialize_with = "nan_as_null::deserialize")]
     pub expert_success_rate: f64,
     /// The learned mode's.
-    #[serde(deserialize_with = "crate::claims::de_nullable")]
+    #[serde(deserialize_with = "nan_as_null::deserialize")]
     pub learned_success_rate: f64,
     /// learned − expert collision rate, percentage points.
-    #[serde(deserialize_with = "crate::claims::de_nullable")]
+    #[serde(deserialize_with = "nan_as_null::deserialize")]
     pub collision_delta_pp: f64,
     /// (learned / expert − 1) completion time, per cent.
-    #[serde(deserialize_with = "crate::claims::de_nullable")]
+    #[serde(deserialize_with = "nan_as_null::deserialize")]
     pub time_delta_pct: f64,
     /// Both within their bounds (false if a number is missing).
     pub within_bounds: bool,

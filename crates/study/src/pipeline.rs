@@ -1,5 +1,5 @@
 //! The study's stages for every scenario: collect demonstrations of every mode → train the
-//! branched CoIL network and the plain IL baseline → train the H-ReIL switcher with PPO →
+//! branched CoIL network and the plain IL baseline → train the H-ReIL high-level policy with PPO →
 //! evaluate all methods (and the experts) on the same held-out episodes → draw the figures;
 //! then write `report.md` and `results.json`.
 //!
@@ -27,8 +27,8 @@ use nearmiss_demos::{collect, CollectConfig, Driver};
 use nearmiss_hreil::evaluation::{
     self, EvalConfig, MethodResult, MethodSummary, Models, Recordings,
 };
+use nearmiss_hreil::high_level_policy::{run_paths, train_high_level, HighLevelModelError};
 use nearmiss_hreil::low_level::{LowLevelModel, ModelError};
-use nearmiss_hreil::switcher::{run_paths, train_switcher, SwitcherError};
 use nearmiss_learn::LearnError;
 use nearmiss_scenarios::policy::SteeringNoise;
 use nearmiss_scenarios::seeds::Purpose;
@@ -53,7 +53,7 @@ pub enum Stage {
     SelectCoil,
     /// The plain IL baseline.
     TrainIl,
-    /// The H-ReIL switcher.
+    /// The H-ReIL high-level policy.
     TrainHl,
     /// All methods on the same episodes.
     Eval,
@@ -81,7 +81,7 @@ impl Stage {
             Stage::Dagger => "DAgger (CoIL)",
             Stage::SelectCoil => "select (CoIL)",
             Stage::TrainIl => "train-il (plain IL)",
-            Stage::TrainHl => "train-hl (PPO)",
+            Stage::TrainHl => "train-high-level (PPO)",
             Stage::Eval => "eval",
             Stage::Figures => "figures",
         }
@@ -141,7 +141,7 @@ pub enum StudyError {
     Imitation(#[from] ImitationError),
     /// From the high level.
     #[error(transparent)]
-    Switcher(#[from] SwitcherError),
+    HighLevel(#[from] HighLevelModelError),
     /// From evaluation.
     #[error(transparent)]
     Eval(#[from] evaluation::EvalError),
@@ -166,7 +166,7 @@ impl StudyError {
             StudyError::Demos(e) => e.is_user_error(),
             StudyError::Model(e) => e.is_user_error(),
             StudyError::Imitation(e) => e.is_user_error(),
-            StudyError::Switcher(e) => e.is_user_error(),
+            StudyError::HighLevel(e) => e.is_user_error(),
             StudyError::Eval(e) => e.is_user_error(),
             StudyError::Learn(e) => e.is_user_error(),
             StudyError::Figure(e) => e.is_user_error(),
@@ -656,7 +656,7 @@ impl ScenarioRun<'_> {
             // training return over its last updates is kept. Selection sees training episodes
             // only: with one run, PPO on Cross Traffic sometimes settles on "mostly aggressive"
             // (a local optimum that random initial switching leads to).
-            let restarts = me.config.switcher_restarts.max(1);
+            let restarts = me.config.high_level_restarts.max(1);
             let models = hreil.parent().map(Path::to_path_buf).unwrap_or_default();
             let run_dir = |k: u32| {
                 if restarts == 1 {
@@ -668,13 +668,13 @@ impl ScenarioRun<'_> {
             let mut scores = Vec::new();
             for k in 0..restarts {
                 let dir = run_dir(k);
-                let mut switcher = me.config.switcher_for(s.name());
-                switcher.ppo.seed = me.config.seed_of(Purpose::Ppo, s.name(), u64::from(k));
-                let total = switcher.ppo.total_timesteps.max(1) as f64;
+                let mut high_level = me.config.high_level_for(s.name());
+                high_level.ppo.seed = me.config.seed_of(Purpose::Ppo, s.name(), u64::from(k));
+                let total = high_level.ppo.total_timesteps.max(1) as f64;
                 if !(me.resume && dir.join("model.json").exists()) {
                     let resume =
                         me.resume && dir.join("checkpoints").join("ppo-checkpoint.json").exists();
-                    train_switcher(&s, Some(&coil), &dir, &switcher, resume, |u| {
+                    train_high_level(&s, Some(&coil), &dir, &high_level, resume, |u| {
                         (me.on_event)(StudyEvent::Progress(
                             (f64::from(k) + u.global_step as f64 / total) / f64::from(restarts),
                             format!(

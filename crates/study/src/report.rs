@@ -130,8 +130,8 @@ pub fn write_report(
         outcome.scenarios.len(),
         config.demonstrations_per_mode,
         config.scenario_demonstrations,
-        config.switcher.ppo.total_timesteps,
-        config.switcher_timesteps,
+        config.high_level.ppo.total_timesteps,
+        config.high_level_timesteps,
         config.eval_episodes,
         outcome.seconds
     ));

@@ -36,7 +36,7 @@ pub struct Analysis {
     /// Each excluded participant and why, ordered by id.
     pub exclusions: Vec<Exclusion>,
     /// Each method's ratings: [`HREIL`] first, then the others in the survey's order.
-    pub methods: Vec<MethodSummary>,
+    pub methods: Vec<MethodRatings>,
     /// H-ReIL against each other method; empty when the survey has no H-ReIL trajectories.
     pub comparisons: Vec<Comparison>,
     /// Anything the reader should know (answers ignored, H-ReIL missing, …).
@@ -100,7 +100,7 @@ pub struct FailedCheck {
 
 /// One method's ratings by the included participants.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MethodSummary {
+pub struct MethodRatings {
     /// The method's name.
     pub method: String,
     /// How many trajectories of it the survey has.
@@ -224,9 +224,9 @@ pub fn analyze(
     }
     let none: Vec<f64> = Vec::new();
     let of = |m: &str| ratings.get(m).unwrap_or(&none);
-    let summaries: Vec<MethodSummary> = methods
+    let summaries: Vec<MethodRatings> = methods
         .iter()
-        .map(|m| MethodSummary {
+        .map(|m| MethodRatings {
             method: m.clone(),
             trajectories: survey
                 .trajectories

@@ -38,7 +38,7 @@ pub mod stats;
 pub mod store;
 
 pub use analyze::{
-    analyze, Analysis, Comparison, Counts, Exclusion, ExclusionReason, MethodSummary,
+    analyze, Analysis, Comparison, Counts, Exclusion, ExclusionReason, MethodRatings,
 };
 pub use design::{
     generate_secret, AttentionCheck, DesignError, Item, ItemKind, Scale, Survey, Trajectory, HREIL,

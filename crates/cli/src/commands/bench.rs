@@ -324,14 +324,14 @@ fn learn(args: LearnArgs) -> Result<()> {
 }
 
 fn ppo(args: PpoArgs) -> Result<()> {
-    use nearmiss_hreil::switcher::{train_switcher, SwitcherConfig};
+    use nearmiss_hreil::high_level_policy::{train_high_level, HighLevelConfig};
     let scenario = crate::commands::run::load_scenario(&args.scenario)?;
-    let mut config = SwitcherConfig::default();
+    let mut config = HighLevelConfig::default();
     config.ppo.total_timesteps = args.timesteps.max(2048);
     let dir = std::env::temp_dir().join(format!("nearmiss-bench-ppo-{}", std::process::id()));
     let start = Instant::now();
     let mut updates = Vec::new();
-    let result = train_switcher(
+    let result = train_high_level(
         &scenario,
         args.low_level.as_deref(),
         &dir,

@@ -1,15 +1,18 @@
 //! `nearmiss bench camera-policy`: a whole camera policy step (render, detect, encode, branch,
-//! and the environment's own step) on one core, and the camera network alone on every CPU
-//! backend compiled in (burn's Flex always; NdArray with the `ndarray` feature).
+//! and the environment's own step) on one core, PPO training the high level on the features,
+//! and the camera network alone on every CPU backend compiled in (burn's Flex always; NdArray
+//! with the `ndarray` feature).
 //!
 //! Workload: Cross Traffic's front detection camera (84×84×1) and Merge's three RGB cameras
 //! (84×84×3 each), the default layers (docs/camera.md), random weights: the cost of a forward
 //! pass does not depend on the weights.
 
 use anyhow::Result;
+use nearmiss_hreil::camera_high_level::feature_vec_env;
 use nearmiss_hreil::camera_model::CameraModel;
 use nearmiss_learn::bench::{camera_network, CameraNetworkBench};
 use nearmiss_learn::camera_imitation::CameraLayers;
+use nearmiss_learn::ppo::{self, PpoCheckpointing, PpoConfig};
 use nearmiss_scenarios::rng::{episode_rng, Process};
 use nearmiss_scenarios::{Env, Policy, Scenario, SettingChoice};
 use serde_json::json;
@@ -49,6 +52,38 @@ fn policy_rate(scenario: &Arc<Scenario>, model: &CameraModel, steps: u64) -> f64
     done as f64 / start.elapsed().as_secs_f64()
 }
 
+/// High-level steps per second of PPO training H-ReIL's high level on `model`'s features
+/// (rollouts through the features, one encoder pass per low-level step, and the updates):
+/// two copies, rollouts of 32, `updates` updates.
+fn high_level_training_rate(
+    scenario: &Arc<Scenario>,
+    model: &CameraModel,
+    updates: u64,
+) -> Result<f64> {
+    let mut env = feature_vec_env(
+        scenario,
+        SettingChoice::Mixed,
+        model,
+        scenario.spec.decision_steps,
+        2,
+    );
+    let config = PpoConfig {
+        num_steps: 32,
+        total_timesteps: 64 * updates,
+        ..PpoConfig::default()
+    };
+    let none = PpoCheckpointing {
+        dir: None,
+        resume: false,
+        every: 0,
+        provenance: None,
+    };
+    let start = Instant::now();
+    let trained = ppo::train(&mut env, &config, none, |_| {})?;
+    let steps = trained.log.last().map_or(0, |u| u.global_step);
+    Ok(steps as f64 / start.elapsed().as_secs_f64())
+}
+
 /// Microseconds of one call of `f`, averaged over `reps`.
 fn micros(reps: u32, mut f: impl FnMut()) -> f64 {
     f();
@@ -67,6 +102,8 @@ pub fn run(args: CameraPolicyArgs) -> Result<()> {
     for name in ["cross-traffic-camera", "merge-camera"] {
         let scenario = Arc::new(Scenario::load(name)?);
         let model = CameraModel::untrained(&scenario, &layers, 1)?;
+        let hl_rate =
+            one.install(|| high_level_training_rate(&scenario, &model, (args.steps / 320).max(1)))?;
         let (rate, encode_us, branch_us) = one.install(|| {
             let mut env = Env::new(Arc::clone(&scenario), SettingChoice::Mixed);
             env.reset_episode(0, 0);
@@ -95,16 +132,17 @@ pub fn run(args: CameraPolicyArgs) -> Result<()> {
                 &burn::prelude::Device::ndarray(),
             ));
         });
-        rows.push((name, rate, encode_us, branch_us, backends));
+        rows.push((name, rate, encode_us, branch_us, hl_rate, backends));
     }
     if args.json {
         let out = json!({
             "benchmark": "camera-policy",
             "threads": 1,
             "layers": format!("{:?}", layers.convs),
-            "scenarios": rows.iter().map(|(name, rate, enc, br, backends)| json!({
+            "scenarios": rows.iter().map(|(name, rate, enc, br, hl, backends)| json!({
                 "scenario": name,
                 "policy_steps_per_sec": rate,
+                "high_level_training_steps_per_sec": hl,
                 "encode_us": enc,
                 "branch_us": br,
                 "network": backends,
@@ -113,8 +151,11 @@ pub fn run(args: CameraPolicyArgs) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
         println!("camera policy steps on one thread (render, detect, encode, branch, env step)");
-        for (name, rate, enc, br, backends) in &rows {
+        for (name, rate, enc, br, hl, backends) in &rows {
             println!("{name}: {rate:.0} policy steps/s · encode {enc:.0} µs · branch {br:.0} µs");
+            println!(
+                "  PPO on the features: {hl:.0} high-level steps/s (t_s low-level steps each)"
+            );
             for b in backends {
                 println!(
                     "  {}: features of 1 {:.0} µs · forward of 256 {:.0} µs · training {:.0} samples/s",

@@ -4,8 +4,9 @@ use crate::commands::run::{load_scenario, SettingArg};
 use crate::output::write_atomically;
 use crate::user_bail;
 use anyhow::Result;
-use nearmiss_hreil::evaluation::{self, EvalConfig, MethodSummary, Models};
-use nearmiss_hreil::switcher::run_paths;
+use nearmiss_hreil::camera_model::is_camera_model;
+use nearmiss_hreil::evaluation::{self, CameraModels, EvalConfig, MethodSummary, Models};
+use nearmiss_hreil::high_level_policy::run_paths;
 use nearmiss_scenarios::seeds::{Purpose, SeedPlan};
 use nearmiss_study::StudyConfig;
 use std::path::{Path, PathBuf};
@@ -20,7 +21,7 @@ fn study_config(run: &Path) -> Option<StudyConfig> {
 /// Flags of `nearmiss eval`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "A run directory holds models/coil (train-il), models/il (train-il --plain) and models/hreil (train-hl), as `nearmiss reproduce` writes them; --low-level/--il/--hreil point elsewhere. Every method drives the same episodes (common random numbers).\n\nEpisodes: without --seed, the run's held-out evaluation stream (a study's `evaluation[0]` seed from its config.json; elsewhere the evaluation seed of master seed 0). A --seed that the study trained on (demonstrations, PPO, ...) is refused unless --allow-training-episodes.\n\nOutput: RUN/eval/results.json if it does not exist yet; a study's own results there are kept (the new ones go to RUN/eval/results-seed-S.json) unless --overwrite. --out FILE writes elsewhere.\n\nExamples:\n  nearmiss eval --scenario halting-car --run runs/study/halting-car\n  nearmiss eval --scenario merge --run runs/m --methods hreil,timid --episodes 1000 --seed 7"
+    after_help = "A run directory holds models/coil (train-il), models/il (train-il --plain) and models/hreil (train-high-level), as `nearmiss reproduce` writes them; --low-level/--il/--high-level point elsewhere. Every method drives the same episodes (common random numbers).\n\nEpisodes: without --seed, the run's held-out evaluation stream (a study's `evaluation[0]` seed from its config.json; elsewhere the evaluation seed of master seed 0). A --seed that the study trained on (demonstrations, PPO, ...) is refused unless --allow-training-episodes.\n\nOutput: RUN/eval/results.json if it does not exist yet; a study's own results there are kept (the new ones go to RUN/eval/results-seed-S.json) unless --overwrite. --out FILE writes elsewhere.\n\nExamples:\n  nearmiss eval --scenario halting-car --run runs/study/halting-car\n  nearmiss eval --scenario merge --run runs/m --methods hreil,timid --episodes 1000 --seed 7"
 )]
 pub struct Args {
     /// A built-in scenario name or a scenario file.
@@ -31,15 +32,15 @@ pub struct Args {
     run: Option<PathBuf>,
     /// The low-level model: the branched CoIL network (default RUN/models/coil).
     #[arg(long = "low-level", alias = "coil")]
-    coil: Option<PathBuf>,
+    low_level: Option<PathBuf>,
     /// The plain IL model (default RUN/models/il).
     #[arg(long)]
     il: Option<PathBuf>,
-    /// The high-level model (default RUN/models/hreil).
-    #[arg(long)]
-    hreil: Option<PathBuf>,
-    /// The modes are the rule-based experts (for a switcher trained with `train-hl --experts`).
-    #[arg(long, conflicts_with = "coil")]
+    /// H-ReIL's high-level policy, as train-high-level writes it (default RUN/models/hreil).
+    #[arg(long = "high-level", alias = "hreil")]
+    high_level: Option<PathBuf>,
+    /// The modes are the rule-based experts (for a high-level policy trained with `train-high-level --experts`).
+    #[arg(long, conflicts_with = "low_level")]
     experts: bool,
     /// Methods, comma-separated: hreil, il, random and the scenario's mode names.
     #[arg(
@@ -99,8 +100,10 @@ pub fn run(args: Args) -> Result<()> {
     if args.episodes == 0 {
         user_bail!("--episodes must be at least 1");
     }
-    if args.run.is_none() && args.coil.is_none() && args.il.is_none() && !args.experts {
-        user_bail!("give --run DIR (or --coil/--il/--hreil model directories, or --experts)");
+    if args.run.is_none() && args.low_level.is_none() && args.il.is_none() && !args.experts {
+        user_bail!(
+            "give --run DIR (or --low-level/--il/--high-level model directories, or --experts)"
+        );
     }
     let defaults = args.run.as_deref().map(run_paths);
     let pick = |given: &Option<PathBuf>, default: Option<PathBuf>, needed: bool| {
@@ -109,7 +112,7 @@ pub fn run(args: Args) -> Result<()> {
     let wants = |m: &str| args.methods.iter().any(|x| x == m);
     let uses_coil = !args.experts && args.methods.iter().any(|m| m != "il");
     let coil = pick(
-        &args.coil,
+        &args.low_level,
         defaults.as_ref().map(|d| d.0.clone()),
         uses_coil,
     );
@@ -119,18 +122,34 @@ pub fn run(args: Args) -> Result<()> {
         wants("il"),
     );
     let hreil = pick(
-        &args.hreil,
+        &args.high_level,
         defaults.as_ref().map(|d| d.2.clone()),
         wants("hreil"),
     );
     if !args.experts && uses_coil && coil.is_none() {
         user_bail!(
-            "no CoIL model: {} does not exist; pass --coil DIR, or --experts to switch between the rule-based experts",
+            "no CoIL model: {} does not exist; pass --low-level DIR, or --experts to switch between the rule-based experts",
             defaults.as_ref().map_or("RUN/models/coil".into(), |d| d.0.display().to_string())
         );
     }
-    let models = Models::load(&scenario, coil.as_deref(), il.as_deref(), hreil.as_deref())?;
-    let methods = evaluation::methods(&scenario, &models, &args.methods)?;
+    // A camera network's modes (train-il --camera): every method drives from its features.
+    let camera = match coil.as_deref() {
+        Some(d) if is_camera_model(d) => Some(CameraModels::load(
+            &scenario,
+            d,
+            il.as_deref(),
+            hreil.as_deref(),
+        )?),
+        _ => None,
+    };
+    let models = match camera {
+        Some(_) => Models::default(),
+        None => Models::load(&scenario, coil.as_deref(), il.as_deref(), hreil.as_deref())?,
+    };
+    let methods = match &camera {
+        Some(c) => evaluation::camera_methods(&scenario, c, &args.methods)?,
+        None => evaluation::methods(&scenario, &models, &args.methods)?,
+    };
     let study = args.run.as_deref().and_then(study_config);
     let default_seed = match &study {
         Some(c) => c.eval_seed(scenario.name()),
@@ -184,7 +203,10 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     let start = std::time::Instant::now();
-    let results = evaluation::evaluate(&scenario, &models, &methods, &config)?;
+    let results = match &camera {
+        Some(c) => evaluation::evaluate_camera(&scenario, c, &methods, &config)?,
+        None => evaluation::evaluate(&scenario, &models, &methods, &config)?,
+    };
     let secs = start.elapsed().as_secs_f64();
     let summaries: serde_json::Map<String, serde_json::Value> = results
         .iter()

@@ -15,5 +15,5 @@ pub mod serve;
 pub mod stress;
 pub mod summarize;
 pub mod survey;
-pub mod train_hl;
+pub mod train_high_level;
 pub mod train_il;

@@ -13,7 +13,7 @@ use std::path::PathBuf;
 /// Flags of `nearmiss reproduce`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "For every scenario: collect demonstrations of each mode → train the branched CoIL network and the plain IL baseline → train the H-ReIL switcher with PPO → evaluate hreil, il, aggressive, timid and random on the same episodes → draw the figures. Writes OUT/report.md, OUT/results.json, OUT/config.json and one directory per scenario (data/, models/, eval/, figures/).\n\nPresets: --quick (the default: minutes) and --full (the paper's 80,000 demonstrations per mode). Every purpose (demonstrations per mode, training, PPO, evaluation, ...) draws its episodes from a seed derived by hashing (master seed, purpose, scenario, index); config.json lists them. Claims are judged on paired statistics over the same 1,000 held-out episodes (report.md says how).\n\nWith --seeds K (or a list such as --seeds 3,17,40) the study runs at each master seed into OUT/seed-S/ and OUT/summary.md says per scenario and claim at how many seeds it holds, with every metric's mean and 95 % interval across seeds.\n\nExamples:\n  nearmiss reproduce --quick --out runs/quick\n  nearmiss reproduce --full --out runs/full --seed 3\n  nearmiss reproduce --quick --scenarios halting-car,merge --out runs/two\n  nearmiss reproduce --full --out runs/full --resume     # continue an interrupted study\n  nearmiss reproduce --quick --seeds 5 --out runs/five    # master seeds 0..4"
+    after_help = "For every scenario: collect demonstrations of each mode → train the branched CoIL network and the plain IL baseline → train the H-ReIL high-level policy with PPO → evaluate hreil, il, aggressive, timid and random on the same episodes → draw the figures. Writes OUT/report.md, OUT/results.json, OUT/config.json and one directory per scenario (data/, models/, eval/, figures/).\n\nPresets: --quick (the default: minutes) and --full (the paper's 80,000 demonstrations per mode). Every purpose (demonstrations per mode, training, PPO, evaluation, ...) draws its episodes from a seed derived by hashing (master seed, purpose, scenario, index); config.json lists them. Claims are judged on paired statistics over the same 1,000 held-out episodes (report.md says how).\n\nWith --seeds K (or a list such as --seeds 3,17,40) the study runs at each master seed into OUT/seed-S/ and OUT/summary.md says per scenario and claim at how many seeds it holds, with every metric's mean and 95 % interval across seeds.\n\nExamples:\n  nearmiss reproduce --quick --out runs/quick\n  nearmiss reproduce --full --out runs/full --seed 3\n  nearmiss reproduce --quick --scenarios halting-car,merge --out runs/two\n  nearmiss reproduce --full --out runs/full --resume     # continue an interrupted study\n  nearmiss reproduce --quick --seeds 5 --out runs/five    # master seeds 0..4"
 )]
 pub struct Args {
     /// The quick preset (default).
@@ -74,8 +74,8 @@ pub fn run(args: Args) -> Result<()> {
         config.scenario_demonstrations.clear();
     }
     if let Some(n) = args.timesteps {
-        config.switcher.ppo.total_timesteps = n;
-        config.switcher_timesteps.clear();
+        config.high_level.ppo.total_timesteps = n;
+        config.high_level_timesteps.clear();
     }
     if let Some(n) = args.eval_episodes {
         config.eval_episodes = n;
@@ -96,7 +96,7 @@ pub fn run(args: Args) -> Result<()> {
         config.human_demonstrations.insert(name.to_string(), files);
     }
     if config.demonstrations_per_mode < 64
-        || config.switcher.ppo.total_timesteps == 0
+        || config.high_level.ppo.total_timesteps == 0
         || config.eval_episodes == 0
     {
         user_bail!("--demonstrations must be ≥ 64 and --timesteps, --eval-episodes ≥ 1");

@@ -20,7 +20,7 @@ pub struct Args {
     /// A mode name (`aggressive`, `timid`, …), `random-mode`, `hand-switch`, `noisy:SD:MODE`
     /// (the mode's expert with steering errors of SD radians), `il:DIR` (a plain IL network),
     /// `mode:DIR:MODE` (one branch of a branched network) or `hreil:RUN` (H-ReIL: a study's
-    /// scenario directory, its switcher over its learned modes).
+    /// scenario directory, its high-level policy over its learned modes).
     #[arg(long)]
     pub policy: String,
     /// Number of episodes (at most 10,000,000).

@@ -212,7 +212,7 @@ fn huge_counts_are_refused_with_their_bound() {
         ),
         (
             vec![
-                "train-hl",
+                "train-high-level",
                 "--scenario",
                 "merge",
                 "--experts",
@@ -225,7 +225,7 @@ fn huge_counts_are_refused_with_their_bound() {
         ),
         (
             vec![
-                "train-hl",
+                "train-high-level",
                 "--scenario",
                 "merge",
                 "--experts",
@@ -238,7 +238,7 @@ fn huge_counts_are_refused_with_their_bound() {
         ),
         (
             vec![
-                "train-hl",
+                "train-high-level",
                 "--scenario",
                 "merge",
                 "--experts",

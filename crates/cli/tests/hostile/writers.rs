@@ -386,7 +386,7 @@ fn identical_trainings_give_identical_model_files() {
     );
 }
 
-/// Class 4: train-hl resumed over other modes (the experts instead of a learned model, or
+/// Class 4: train-high-level resumed over other modes (the experts instead of a learned model, or
 /// another model) is refused, naming what differs.
 #[test]
 fn train_hl_resume_refuses_other_modes() {
@@ -405,7 +405,7 @@ fn train_hl_resume_refuses_other_modes() {
             "4096"
         };
         let mut args = vec![
-            "train-hl",
+            "train-high-level",
             "--scenario",
             "halting-car",
             "--out",

@@ -1,21 +1,24 @@
-//! `nearmiss train-hl`: the H-ReIL high-level mode switcher, trained with PPO.
+//! `nearmiss train-high-level`: the H-ReIL high-level policy, trained with PPO.
 
 use crate::commands::run::load_scenario;
 use crate::user_bail;
 use anyhow::Result;
-use nearmiss_hreil::switcher::{train_switcher, SwitcherConfig};
+use nearmiss_hreil::camera_high_level::train_camera_high_level;
+use nearmiss_hreil::camera_model::is_camera_model;
+use nearmiss_hreil::high_level_policy::{train_high_level, HighLevelConfig, HighLevelInput};
 use std::path::PathBuf;
 
-/// Flags of `nearmiss train-hl`.
+/// Flags of `nearmiss train-high-level`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "The policy chooses a mode every t_s low-level steps (--decision-steps; default: the scenario's decision_steps) and is trained with PPO on mixed difficult/easy episodes. Writes OUT/model.json (card and weights), OUT/training.csv (one row per update: episodic_return, policy_loss, value_loss, entropy, approx_kl, clip_fraction, explained_variance, steps_per_second) and OUT/checkpoints/.\n\nExamples:\n  nearmiss train-hl --scenario halting-car --low-level models/coil --out models/hreil\n  nearmiss train-hl --scenario halting-car --experts --out models/hreil-experts --timesteps 100000"
+    after_help = "The policy chooses a mode every t_s low-level steps (--decision-steps; default: the scenario's decision_steps) and is trained with PPO on mixed difficult/easy episodes. Writes OUT/model.json (card and weights), OUT/training.csv (one row per update: episodic_return, policy_loss, value_loss, entropy, approx_kl, clip_fraction, explained_variance, steps_per_second) and OUT/checkpoints/.\n\nOver a camera network (`train-il --camera`), on a camera scenario: the policy reads the network's features (its frozen encoders' output, computed once per step and shared with the branch that drives), as in the paper's CARLA networks.\n\nExamples:\n  nearmiss train-high-level --scenario halting-car --low-level models/coil --out models/hreil\n  nearmiss train-high-level --scenario halting-car --experts --out models/hreil-experts --timesteps 100000\n  nearmiss train-high-level --scenario cross-traffic-camera --low-level models/camera-coil --out models/camera-hreil --timesteps 20000"
 )]
 pub struct Args {
     /// A built-in scenario name or a scenario file.
     #[arg(long)]
     scenario: String,
-    /// The branched low-level model (`nearmiss train-il`) whose modes are switched.
+    /// The branched low-level model (`nearmiss train-il`, with or without --camera) whose
+    /// modes are switched.
     #[arg(long, required_unless_present = "experts", conflicts_with = "experts")]
     low_level: Option<PathBuf>,
     /// Switch between the rule-based experts instead of learned modes.
@@ -93,10 +96,10 @@ pub fn run(args: Args) -> Result<()> {
             );
         }
     }
-    let mut config = SwitcherConfig {
+    let mut config = HighLevelConfig {
         num_envs: args.num_envs,
         decision_steps: args.decision_steps,
-        ..SwitcherConfig::default()
+        ..HighLevelConfig::default()
     };
     let p = &mut config.ppo;
     p.total_timesteps = args.timesteps;
@@ -112,28 +115,33 @@ pub fn run(args: Args) -> Result<()> {
     let updates = (args.timesteps / (args.num_envs * args.num_steps) as u64).max(1);
     let bar = crate::progress::bar(
         updates,
-        "train-hl [{bar:30}] update {pos}/{len} · {msg} · {elapsed}",
+        "train-high-level [{bar:30}] update {pos}/{len} · {msg} · {elapsed}",
         args.quiet,
     );
-    let result = train_switcher(
-        &scenario,
-        args.low_level.as_deref(),
-        &args.out,
-        &config,
-        args.resume,
-        |u| {
-            bar.set_position(u.update as u64);
-            bar.set_message(format!(
-                "return {:.2} · entropy {:.3} · {:.0} steps/s",
-                u.episodic_return, u.entropy, u.steps_per_second
-            ));
-        },
-    );
+    let on_update = |u: &nearmiss_learn::ppo::UpdateLog| {
+        bar.set_position(u.update as u64);
+        bar.set_message(format!(
+            "return {:.2} · entropy {:.3} · {:.0} steps/s",
+            u.episodic_return, u.entropy, u.steps_per_second
+        ));
+    };
+    // A camera network's modes: the policy reads its features (the paper's CARLA networks).
+    let result = match args.low_level.as_deref() {
+        Some(d) if is_camera_model(d) => {
+            train_camera_high_level(&scenario, d, &args.out, &config, args.resume, on_update)
+        }
+        low => train_high_level(&scenario, low, &args.out, &config, args.resume, on_update),
+    };
     bar.finish_and_clear();
     let m = result?;
     println!(
-        "{} · H-ReIL switcher over {} · {} high-level steps in {:.1} s ({:.0} steps/s)",
+        "{} · H-ReIL high-level policy{} over {} · {} high-level steps in {:.1} s ({:.0} steps/s)",
         m.scenario,
+        if m.input == HighLevelInput::CameraFeatures {
+            " on camera features"
+        } else {
+            ""
+        },
         m.low_level.dir.as_deref().unwrap_or("the experts"),
         m.timesteps,
         m.seconds,

@@ -8,7 +8,9 @@
 
 use crate::high_level::{driving_vec_env, HighLevelError, ModeSet};
 use crate::low_level::ModelError;
-use nearmiss_learn::ppo::{self, PpoCheckpointing, PpoConfig, PpoPolicy, UpdateLog};
+use nearmiss_learn::ppo::{
+    self, DiscreteVecEnv, PpoCheckpointing, PpoConfig, PpoPolicy, UpdateLog,
+};
 use nearmiss_learn::LearnError;
 use nearmiss_scenarios::rng::fnv1a64;
 use nearmiss_scenarios::{Scenario, SettingChoice};
@@ -20,7 +22,7 @@ const FORMAT: &str = "nearmiss-high-level-1";
 
 /// How to train the high-level policy.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SwitcherConfig {
+pub struct HighLevelConfig {
     /// PPO's hyperparameters.
     pub ppo: PpoConfig,
     /// Parallel environments.
@@ -29,7 +31,7 @@ pub struct SwitcherConfig {
     pub decision_steps: Option<u32>,
 }
 
-impl Default for SwitcherConfig {
+impl Default for HighLevelConfig {
     fn default() -> Self {
         Self {
             ppo: PpoConfig::default(),
@@ -50,21 +52,24 @@ pub struct LowLevelRef {
 
 /// The card and weights of a high-level model (`model.json`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct SwitcherModel {
+pub struct HighLevelModel {
     /// Format tag.
     pub format: String,
     /// Scenario name.
     pub scenario: String,
     /// Mode names (the action space, in index order).
     pub modes: Vec<String>,
-    /// Observation components, in order.
+    /// Input components, in order: the scenario's observation, or the camera features.
     pub observation: Vec<String>,
+    /// What the policy reads (absent in models written before camera features: the state).
+    #[serde(default)]
+    pub input: HighLevelInput,
     /// t_s.
     pub decision_steps: u32,
     /// The modes it switches between.
     pub low_level: LowLevelRef,
     /// Training configuration.
-    pub config: SwitcherConfig,
+    pub config: HighLevelConfig,
     /// Environment (high-level) steps trained.
     pub timesteps: u64,
     /// Wall time of training, seconds.
@@ -75,9 +80,35 @@ pub struct SwitcherModel {
     pub policy: PpoPolicy,
 }
 
+/// What a high-level policy reads at each decision.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum HighLevelInput {
+    /// The scenario's state observation.
+    #[default]
+    State,
+    /// The features of the camera network it switches between (its frozen encoders' output:
+    /// one convolutional encoder per camera and the state encoder, concatenated).
+    CameraFeatures,
+}
+
+impl HighLevelInput {
+    fn describe(self) -> &'static str {
+        match self {
+            HighLevelInput::State => "the state observation",
+            HighLevelInput::CameraFeatures => "the camera network's features",
+        }
+    }
+}
+
+/// Names of `n` camera features, as a camera high-level card records its input.
+pub fn feature_names(n: usize) -> Vec<String> {
+    (0..n).map(|i| format!("feature[{i}]")).collect()
+}
+
 /// Why training or loading a high-level model failed.
 #[derive(Debug, thiserror::Error)]
-pub enum SwitcherError {
+pub enum HighLevelModelError {
     /// From the environment or the low-level model.
     #[error(transparent)]
     HighLevel(#[from] HighLevelError),
@@ -92,14 +123,14 @@ pub enum SwitcherError {
     Write(#[from] nearmiss_output::OutputError),
 }
 
-fn mismatch(path: impl Into<String>, message: impl Into<String>) -> SwitcherError {
-    SwitcherError::Model(ModelError::Mismatch {
+fn mismatch(path: impl Into<String>, message: impl Into<String>) -> HighLevelModelError {
+    HighLevelModelError::Model(ModelError::Mismatch {
         path: path.into(),
         message: message.into(),
     })
 }
 
-fn weights_hash(dir: &Path) -> Result<String, SwitcherError> {
+fn weights_hash(dir: &Path) -> Result<String, HighLevelModelError> {
     let p = dir.join("model.safetensors");
     let bytes = std::fs::read(&p).map_err(|source| ModelError::Io {
         path: p.display().to_string(),
@@ -110,21 +141,16 @@ fn weights_hash(dir: &Path) -> Result<String, SwitcherError> {
 
 /// Trains the high-level policy of `scenario` over the learned modes in `low_level` (or the
 /// experts) and writes the model directory `out`.
-pub fn train_switcher(
+pub fn train_high_level(
     scenario: &Arc<Scenario>,
     low_level: Option<&Path>,
     out: &Path,
-    config: &SwitcherConfig,
+    config: &HighLevelConfig,
     resume: bool,
     on_update: impl FnMut(&UpdateLog),
-) -> Result<SwitcherModel, SwitcherError> {
-    let start = std::time::Instant::now();
-    let t_s = config
-        .decision_steps
-        .unwrap_or(scenario.spec.decision_steps)
-        .max(1);
+) -> Result<HighLevelModel, HighLevelModelError> {
+    let t_s = decision_steps(scenario, config);
     let modes = ModeSet::load(scenario, low_level)?;
-    let low = low_level.map(Path::to_path_buf);
     let make = || modes.make();
     let mut env = driving_vec_env(
         scenario,
@@ -133,6 +159,45 @@ pub fn train_switcher(
         t_s,
         config.num_envs.max(1),
     );
+    let over = Over {
+        low_level,
+        observation: scenario.component_names().to_vec(),
+        input: HighLevelInput::State,
+    };
+    train_over(scenario, &mut env, &over, out, config, resume, on_update)
+}
+
+/// t_s of a training run: the configured one, else the scenario's.
+pub(crate) fn decision_steps(scenario: &Scenario, config: &HighLevelConfig) -> u32 {
+    config
+        .decision_steps
+        .unwrap_or(scenario.spec.decision_steps)
+        .max(1)
+}
+
+/// What a high-level policy is trained over: its modes' directory and its input.
+pub(crate) struct Over<'a> {
+    /// The low-level model (`None`: the experts).
+    pub low_level: Option<&'a Path>,
+    /// The input's component names.
+    pub observation: Vec<String>,
+    /// What the input is.
+    pub input: HighLevelInput,
+}
+
+/// PPO over `env` (any high-level environment of `scenario`), then the model directory `out`.
+pub(crate) fn train_over<E: DiscreteVecEnv<Error = HighLevelError>>(
+    scenario: &Arc<Scenario>,
+    env: &mut E,
+    over: &Over<'_>,
+    out: &Path,
+    config: &HighLevelConfig,
+    resume: bool,
+    on_update: impl FnMut(&UpdateLog),
+) -> Result<HighLevelModel, HighLevelModelError> {
+    let start = std::time::Instant::now();
+    let t_s = decision_steps(scenario, config);
+    let low = over.low_level.map(Path::to_path_buf);
     std::fs::create_dir_all(out).map_err(|source| ModelError::Io {
         path: out.display().to_string(),
         source,
@@ -155,6 +220,10 @@ pub fn train_switcher(
             None => "the rule-based experts (--experts)".into(),
         },
     );
+    if over.input != HighLevelInput::State {
+        // (Pushed only for features, so that checkpoints written before them still resume.)
+        provenance.push("input", over.input.describe());
+    }
     provenance.push("decision steps", t_s.to_string());
     if let Some(s) = &scenario.situations {
         provenance.push("situations", s.describe());
@@ -163,7 +232,7 @@ pub fn train_switcher(
     csv.push('\n');
     let mut on_update = on_update;
     let trained = ppo::train(
-        &mut env,
+        env,
         &config.ppo,
         PpoCheckpointing {
             dir: Some(&ck),
@@ -178,11 +247,12 @@ pub fn train_switcher(
         csv.push('\n');
     }
     nearmiss_output::write(&out.join("training.csv"), csv.as_bytes())?;
-    let model = SwitcherModel {
+    let model = HighLevelModel {
         format: FORMAT.into(),
         scenario: scenario.name().into(),
         modes: mode_names(scenario),
-        observation: scenario.component_names().to_vec(),
+        observation: over.observation.clone(),
+        input: over.input,
         decision_steps: t_s,
         low_level: LowLevelRef {
             dir: low.as_ref().map(|d| d.display().to_string()),
@@ -202,10 +272,10 @@ pub fn train_switcher(
     Ok(model)
 }
 
-impl SwitcherModel {
+impl HighLevelModel {
     /// Loads `dir/model.json`, refusing a model of another scenario, mode set or observation
     /// layout, and corrupt files.
-    pub fn load(dir: &Path, scenario: &Scenario) -> Result<Self, SwitcherError> {
+    pub fn load(dir: &Path, scenario: &Scenario) -> Result<Self, HighLevelModelError> {
         let path = dir.join("model.json");
         let p = path.display().to_string();
         let bytes = std::fs::read(&path).map_err(|source| ModelError::Io {
@@ -224,7 +294,7 @@ impl SwitcherModel {
                 ),
             ));
         }
-        let model: SwitcherModel = serde_json::from_value(v)
+        let model: HighLevelModel = serde_json::from_value(v)
             .map_err(|e| mismatch(&p, format!("corrupt high-level model: {e}")))?;
         // Re-validate the weights' shapes through the policy reader.
         let policy_json = serde_json::to_vec(&model.policy).unwrap_or_default();
@@ -239,15 +309,23 @@ impl SwitcherModel {
                 ),
             ));
         }
-        if model.observation != scenario.component_names() {
-            return Err(mismatch(
-                &p,
-                format!(
-                    "the model's observation layout {:?} differs from the scenario's {:?}",
-                    model.observation,
-                    scenario.component_names()
-                ),
-            ));
+        match model.input {
+            HighLevelInput::State if model.observation != scenario.component_names() => {
+                return Err(mismatch(
+                    &p,
+                    format!(
+                        "the model's observation layout {:?} differs from the scenario's {:?}",
+                        model.observation,
+                        scenario.component_names()
+                    ),
+                ));
+            }
+            HighLevelInput::CameraFeatures
+                if model.observation != feature_names(model.observation.len()) =>
+            {
+                return Err(mismatch(&p, "corrupt high-level model: bad feature names"));
+            }
+            _ => {}
         }
         if model.modes != mode_names(scenario)
             || model.policy.action_count() != model.modes.len()
@@ -266,7 +344,7 @@ impl SwitcherModel {
     }
 
     /// Checks that the low-level model in `dir` is the one this policy was trained over.
-    pub fn check_low_level(&self, dir: Option<&Path>) -> Result<(), SwitcherError> {
+    pub fn check_low_level(&self, dir: Option<&Path>) -> Result<(), HighLevelModelError> {
         let want = &self.low_level.weights_fnv1a64;
         let have = match dir {
             Some(d) => Some(weights_hash(d)?),
@@ -278,7 +356,7 @@ impl SwitcherModel {
                 dir.map_or("<experts>".into(), |d| d.display().to_string()),
                 format!(
                     "the high-level policy was trained over {} (weights {}), not these modes \
-                     ({}); retrain it with train-hl",
+                     ({}); retrain it with train-high-level",
                     self.low_level
                         .dir
                         .clone()
@@ -307,18 +385,18 @@ fn mode_names(scenario: &Scenario) -> Vec<String> {
         .collect()
 }
 
-impl SwitcherError {
+impl HighLevelModelError {
     /// Whether the user's input caused the error (exit 2).
     pub fn is_user_error(&self) -> bool {
         match self {
             // Training drives our own policies: a NaN action there is ours.
-            SwitcherError::HighLevel(HighLevelError::Env(e)) => {
+            HighLevelModelError::HighLevel(HighLevelError::Env(e)) => {
                 matches!(e, nearmiss_scenarios::EnvError::Sim(_))
             }
-            SwitcherError::HighLevel(e) => e.is_user_error(),
-            SwitcherError::Learn(e) => e.is_user_error(),
-            SwitcherError::Model(e) => e.is_user_error(),
-            SwitcherError::Write(e) => e.is_user_error(),
+            HighLevelModelError::HighLevel(e) => e.is_user_error(),
+            HighLevelModelError::Learn(e) => e.is_user_error(),
+            HighLevelModelError::Model(e) => e.is_user_error(),
+            HighLevelModelError::Write(e) => e.is_user_error(),
         }
     }
 }

@@ -1,8 +1,8 @@
-//! The H-ReIL switcher on a driving scenario: Proposition 2's consequence, determinism, and
+//! The H-ReIL high-level policy on a driving scenario: Proposition 2's consequence, determinism, and
 //! model files that do not fit.
 
 use nearmiss_hreil::evaluation::{self, EvalConfig, Models};
-use nearmiss_hreil::switcher::{train_switcher, SwitcherConfig, SwitcherModel};
+use nearmiss_hreil::high_level_policy::{train_high_level, HighLevelConfig, HighLevelModel};
 use nearmiss_scenarios::{Scenario, SettingChoice};
 use std::path::PathBuf;
 use std::sync::Arc;
@@ -12,27 +12,27 @@ fn scenario(name: &str) -> Arc<Scenario> {
 }
 
 fn tmp(tag: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("nearmiss-switcher-{tag}-{}", std::process::id()));
+    let d = std::env::temp_dir().join(format!("nearmiss-high-level-{tag}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
 }
 
-fn config(timesteps: u64) -> SwitcherConfig {
-    let mut c = SwitcherConfig::default();
+fn config(timesteps: u64) -> HighLevelConfig {
+    let mut c = HighLevelConfig::default();
     c.ppo.total_timesteps = timesteps;
     c
 }
 
-/// Proposition 2: the optimal switcher is at least as good as keeping any one mode. The
+/// Proposition 2: the optimal high-level policy is at least as good as keeping any one mode. The
 /// trained one must not be worse than the best constant mode beyond the confidence interval.
 #[test]
-fn trained_switcher_is_not_worse_than_the_best_single_mode() {
+fn trained_high_level_policy_is_not_worse_than_the_best_single_mode() {
     let s = scenario("halting-car");
     let out = tmp("prop2");
-    let model = train_switcher(&s, None, &out, &config(150_000), false, |_| {}).unwrap();
+    let model = train_high_level(&s, None, &out, &config(150_000), false, |_| {}).unwrap();
     assert!(out.join("training.csv").exists());
     let models = Models {
-        hreil: Some(SwitcherModel::load(&out, &s).unwrap()),
+        hreil: Some(HighLevelModel::load(&out, &s).unwrap()),
         ..Models::default()
     };
     let names: Vec<String> = ["hreil", "aggressive", "timid"].map(String::from).to_vec();
@@ -75,7 +75,7 @@ fn training_is_deterministic_for_a_seed_whatever_the_thread_count() {
             .unwrap();
         let out = tmp(tag);
         let m = pool
-            .install(|| train_switcher(&s, None, &out, &config(8192), false, |_| {}))
+            .install(|| train_high_level(&s, None, &out, &config(8192), false, |_| {}))
             .unwrap();
         let _ = std::fs::remove_dir_all(&out);
         m.policy
@@ -87,21 +87,21 @@ fn training_is_deterministic_for_a_seed_whatever_the_thread_count() {
 fn a_model_of_another_scenario_or_a_corrupt_file_is_refused() {
     let s = scenario("halting-car");
     let out = tmp("refuse");
-    train_switcher(&s, None, &out, &config(2048), false, |_| {}).unwrap();
-    let err = SwitcherModel::load(&out, &scenario("merge")).unwrap_err();
+    train_high_level(&s, None, &out, &config(2048), false, |_| {}).unwrap();
+    let err = HighLevelModel::load(&out, &scenario("merge")).unwrap_err();
     assert!(err.to_string().contains("halting-car"), "{err}");
     let card = out.join("model.json");
     let text = std::fs::read_to_string(&card).unwrap();
     std::fs::write(&card, &text[..text.len() / 2]).unwrap();
-    let err = SwitcherModel::load(&out, &s).unwrap_err();
+    let err = HighLevelModel::load(&out, &s).unwrap_err();
     assert!(err.to_string().contains("model.json"), "{err}");
     std::fs::write(&card, "{\"format\": \"nearmiss-model-1\"}").unwrap();
-    let err = SwitcherModel::load(&out, &s).unwrap_err();
+    let err = HighLevelModel::load(&out, &s).unwrap_err();
     assert!(err.to_string().contains("not a high-level model"), "{err}");
     // Trained over the experts: refuses to drive learned modes it has never seen.
     let m = {
         std::fs::write(&card, text).unwrap();
-        SwitcherModel::load(&out, &s).unwrap()
+        HighLevelModel::load(&out, &s).unwrap()
     };
     assert!(m.check_low_level(None).is_ok());
     let _ = std::fs::remove_dir_all(&out);
