@@ -371,3 +371,51 @@ fn merge_trains_its_coil_network_on_noise_injected_demonstrations_too() {
     assert_eq!(distances[k], best, "{selection}");
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// The camera preset end to end on one camera scenario, tiny: camera networks, the high level
+/// on their features, the five methods evaluated, the results in the state study's shape.
+#[test]
+fn reproduce_camera_trains_and_evaluates_from_images() {
+    let out = std::env::temp_dir().join(format!("nearmiss-camera-study-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let o = nearmiss(&[
+        "reproduce",
+        "--camera",
+        "--scenarios",
+        "cross-traffic-camera",
+        "--demonstrations",
+        "64",
+        "--epochs",
+        "1",
+        "--samples-per-epoch",
+        "512",
+        "--timesteps",
+        "256",
+        "--eval-episodes",
+        "6",
+        "--seed",
+        "5",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("results.json")).unwrap()).unwrap();
+    assert_eq!(v["config"]["preset"], "camera");
+    for method in ["hreil", "il", "aggressive", "timid", "random"] {
+        let m = &v["scenarios"]["cross-traffic-camera"][method];
+        assert_eq!(m["episodes"], 6, "{method}: {m}");
+        assert!(m.get("reward_mean").is_some());
+    }
+    let dir = out.join("cross-traffic-camera/models");
+    let card = |d: &str| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(dir.join(d).join("model.json")).unwrap()).unwrap()
+    };
+    assert_eq!(card("coil")["format"], "nearmiss-camera-low-level-1");
+    assert_eq!(card("il")["kind"], "plain");
+    assert_eq!(card("hreil")["input"], "camera-features");
+    let report = std::fs::read_to_string(out.join("report.md")).unwrap();
+    assert!(report.contains("## cross-traffic-camera"), "{report}");
+    let _ = std::fs::remove_dir_all(&out);
+}

@@ -15,6 +15,16 @@ pub const PAPER_SCENARIOS: [&str; 5] = [
     "merge",
 ];
 
+/// The paper's scenarios seen through cameras (its CARLA half), in its order: the first four
+/// on the front detection image, Merge on its three RGB views.
+pub const CAMERA_SCENARIOS: [&str; 5] = [
+    "cross-traffic-camera",
+    "halting-car-camera",
+    "wrong-direction-camera",
+    "unprotected-turn-camera",
+    "merge-camera",
+];
+
 /// The methods compared, in the report's order.
 pub const METHODS: [&str; 5] = ["hreil", "il", "aggressive", "timid", "random"];
 
@@ -243,6 +253,41 @@ impl StudyConfig {
             human_demonstrations: BTreeMap::new(),
             seeds: BTreeMap::new(),
         }
+    }
+
+    /// The camera preset, the paper's CARLA half: 100 demonstrations per mode, the camera
+    /// networks (docs/camera.md) and the high level on their features, on the camera variants
+    /// of the five scenarios. A camera step costs about 400 µs (Merge's three RGB views
+    /// 2.5 ms) where a state step costs 0.3 µs, so PPO and evaluation are smaller than the
+    /// state presets': 300 evaluation episodes per method, 20,000 high-level steps of PPO.
+    pub fn camera(seed: u64) -> Self {
+        let mut c = Self::quick(seed);
+        c.preset = "camera".into();
+        c.scenarios = CAMERA_SCENARIOS.iter().map(|s| s.to_string()).collect();
+        c.demonstrations_per_mode = 100;
+        c.scenario_demonstrations.clear();
+        c.imitation = TrainConfig {
+            max_epochs: 10,
+            samples_per_epoch: 40_000,
+            cosine_lr: true,
+            patience: 10,
+            ..TrainConfig::default()
+        };
+        c.scenario_imitation.clear();
+        c.plain_imitation = TrainConfig {
+            max_epochs: 10,
+            samples_per_epoch: 40_000,
+            ..TrainConfig::default()
+        };
+        c.high_level.ppo.total_timesteps = 20_000;
+        c.high_level_timesteps.clear();
+        c.high_level_restarts = 1;
+        c.coil_restarts.clear();
+        c.noise_injection.clear();
+        c.eval_episodes = 300;
+        c.completion_runs = 0;
+        c.recorded_episodes = 20;
+        c
     }
 
     /// The full preset: the paper's 80,000 demonstrations per mode.

@@ -16,5 +16,5 @@ pub mod modes;
 pub mod pipeline;
 pub mod report;
 
-pub use config::{StudyConfig, METHODS, PAPER_SCENARIOS};
+pub use config::{StudyConfig, CAMERA_SCENARIOS, METHODS, PAPER_SCENARIOS};
 pub use pipeline::{run_study, Stage, StudyError, StudyEvent, StudyOutcome};

@@ -20,15 +20,17 @@
 use crate::claims::{self, Claim};
 use crate::config::{StudyConfig, METHODS};
 use crate::figures::draw_figures;
-use crate::imitation::{train_low_level, ImitationError};
+use crate::imitation::{train_camera_low_level, train_low_level, ImitationError};
 use crate::modes::{check_modes, ModeCheck, COLLISION_BOUND, TIME_BOUND};
 use crate::report::{write_report, write_results};
 use nearmiss_demos::{collect, CollectConfig, Driver};
+use nearmiss_hreil::camera_high_level::train_camera_high_level;
 use nearmiss_hreil::evaluation::{
-    self, EvalConfig, MethodResult, MethodSummary, Models, Recordings,
+    self, CameraModels, EvalConfig, MethodResult, MethodSummary, Models, Recordings,
 };
 use nearmiss_hreil::high_level_policy::{run_paths, train_high_level, HighLevelModelError};
 use nearmiss_hreil::low_level::{LowLevelModel, ModelError};
+use nearmiss_learn::camera_imitation::CameraLayers;
 use nearmiss_learn::LearnError;
 use nearmiss_scenarios::policy::SteeringNoise;
 use nearmiss_scenarios::seeds::Purpose;
@@ -378,14 +380,21 @@ impl ScenarioRun<'_> {
         self.stage(stage, Some(&marker), |me| {
             let epochs = training.max_epochs as f64;
             let resume = me.resume && dir.join("checkpoints").join("checkpoint.json").exists();
-            train_low_level(&s, files, dir, plain, &training, resume, |p| {
+            let on_progress = |p| {
                 if let nearmiss_learn::Progress::Epoch(e, v) = p {
                     (me.on_event)(StudyEvent::Progress(
                         e as f64 / epochs,
                         format!("epoch {e} · validation L1 {v:.4}"),
                     ));
                 }
-            })?;
+            };
+            if is_camera(&s) {
+                // (Camera training has no checkpoints yet: a resumed study retrains it.)
+                let layers = CameraLayers::default();
+                train_camera_low_level(&s, files, dir, plain, &training, &layers, on_progress)?;
+            } else {
+                train_low_level(&s, files, dir, plain, &training, resume, on_progress)?;
+            }
             Ok(())
         })
     }
@@ -588,6 +597,13 @@ impl ScenarioRun<'_> {
         // The CoIL network learns from both sets; the plain IL baseline stays the paper's.
         let coil_files: Vec<PathBuf> = files.iter().chain(&noisy_files).cloned().collect();
         let rounds = self.config.rounds(s.name());
+        if is_camera(&s) && (rounds > 0 || self.config.coil_restarts(s.name()) > 1) {
+            return Err(StudyError::Output(format!(
+                "{}: DAgger rounds and CoIL restarts are for state networks; a camera \
+                 scenario trains one camera network",
+                s.name()
+            )));
+        }
         let models_dir = self.dir.join("models");
         let round_dir = |r: u32| {
             if r == rounds {
@@ -674,7 +690,7 @@ impl ScenarioRun<'_> {
                 if !(me.resume && dir.join("model.json").exists()) {
                     let resume =
                         me.resume && dir.join("checkpoints").join("ppo-checkpoint.json").exists();
-                    train_high_level(&s, Some(&coil), &dir, &high_level, resume, |u| {
+                    let on_update = |u: &nearmiss_learn::ppo::UpdateLog| {
                         (me.on_event)(StudyEvent::Progress(
                             (f64::from(k) + u.global_step as f64 / total) / f64::from(restarts),
                             format!(
@@ -685,7 +701,13 @@ impl ScenarioRun<'_> {
                                 u.steps_per_second
                             ),
                         ));
-                    })?;
+                    };
+                    if is_camera(&s) {
+                        // On the camera network's features, as in the paper's CARLA networks.
+                        train_camera_high_level(&s, &coil, &dir, &high_level, resume, on_update)?;
+                    } else {
+                        train_high_level(&s, Some(&coil), &dir, &high_level, resume, on_update)?;
+                    }
                 }
                 scores.push(final_return(&dir.join("training.csv"))?);
             }
@@ -716,9 +738,7 @@ impl ScenarioRun<'_> {
         })?;
         // Evaluation always runs (it is fast and the figures need its recordings).
         self.stage(Stage::Eval, None, |me| {
-            let models = Models::load(&s, Some(&coil), Some(&il), Some(&hreil))?;
             let names: Vec<String> = METHODS.iter().map(|m| m.to_string()).collect();
-            let methods = evaluation::methods(&s, &models, &names)?;
             let eval_seed = me.config.eval_seed(s.name());
             let cfg = EvalConfig {
                 greedy: false,
@@ -728,7 +748,15 @@ impl ScenarioRun<'_> {
                 decision_steps: None,
                 record: me.config.recorded_episodes,
             };
-            me.results = evaluation::evaluate(&s, &models, &methods, &cfg)?;
+            me.results = if is_camera(&s) {
+                let models = CameraModels::load(&s, &coil, Some(&il), Some(&hreil))?;
+                let methods = evaluation::camera_methods(&s, &models, &names)?;
+                evaluation::evaluate_camera(&s, &models, &methods, &cfg)?
+            } else {
+                let models = Models::load(&s, Some(&coil), Some(&il), Some(&hreil))?;
+                let methods = evaluation::methods(&s, &models, &names)?;
+                evaluation::evaluate(&s, &models, &methods, &cfg)?
+            };
             // The experts on the same episodes: what the learned modes are judged against.
             let experts = Models::default();
             let names: Vec<String> = modes.clone();
@@ -772,6 +800,12 @@ impl ScenarioRun<'_> {
             figures,
         })
     }
+}
+
+/// Whether `scenario` is seen through cameras: its networks are then the camera networks
+/// (docs/camera.md), and H-ReIL's high level reads their features.
+fn is_camera(scenario: &Scenario) -> bool {
+    !scenario.cameras.is_empty()
 }
 
 /// How far learned modes drive from their experts: the largest of |Δ collisions| / 5 pp and

@@ -7,18 +7,22 @@ use nearmiss_study::claims::Verdict;
 use nearmiss_study::many::{run_seeds, seed_dir, SeedsSummary};
 use nearmiss_study::pipeline::{stage_count, StudyOutcome};
 use nearmiss_study::report::{mode_checks, verdict_mark};
-use nearmiss_study::{run_study, StudyConfig, StudyEvent, PAPER_SCENARIOS};
+use nearmiss_study::{run_study, StudyConfig, StudyEvent, CAMERA_SCENARIOS, PAPER_SCENARIOS};
 use std::path::PathBuf;
 
 /// Flags of `nearmiss reproduce`.
 #[derive(clap::Args)]
 #[command(
-    after_help = "For every scenario: collect demonstrations of each mode → train the branched CoIL network and the plain IL baseline → train the H-ReIL high-level policy with PPO → evaluate hreil, il, aggressive, timid and random on the same episodes → draw the figures. Writes OUT/report.md, OUT/results.json, OUT/config.json and one directory per scenario (data/, models/, eval/, figures/).\n\nPresets: --quick (the default: minutes) and --full (the paper's 80,000 demonstrations per mode). Every purpose (demonstrations per mode, training, PPO, evaluation, ...) draws its episodes from a seed derived by hashing (master seed, purpose, scenario, index); config.json lists them. Claims are judged on paired statistics over the same 1,000 held-out episodes (report.md says how).\n\nWith --seeds K (or a list such as --seeds 3,17,40) the study runs at each master seed into OUT/seed-S/ and OUT/summary.md says per scenario and claim at how many seeds it holds, with every metric's mean and 95 % interval across seeds.\n\nExamples:\n  nearmiss reproduce --quick --out runs/quick\n  nearmiss reproduce --full --out runs/full --seed 3\n  nearmiss reproduce --quick --scenarios halting-car,merge --out runs/two\n  nearmiss reproduce --full --out runs/full --resume     # continue an interrupted study\n  nearmiss reproduce --quick --seeds 5 --out runs/five    # master seeds 0..4"
+    after_help = "For every scenario: collect demonstrations of each mode → train the branched CoIL network and the plain IL baseline → train the H-ReIL high-level policy with PPO → evaluate hreil, il, aggressive, timid and random on the same episodes → draw the figures. Writes OUT/report.md, OUT/results.json, OUT/config.json and one directory per scenario (data/, models/, eval/, figures/).\n\nPresets: --quick (the default: minutes), --full (the paper's 80,000 demonstrations per mode) and --camera (the paper's CARLA half: the camera variants of the scenarios, 100 demonstrations per mode, camera networks, the high level on their features; 300 evaluation episodes). Every purpose (demonstrations per mode, training, PPO, evaluation, ...) draws its episodes from a seed derived by hashing (master seed, purpose, scenario, index); config.json lists them. Claims are judged on paired statistics over the same 1,000 held-out episodes (report.md says how).\n\nWith --seeds K (or a list such as --seeds 3,17,40) the study runs at each master seed into OUT/seed-S/ and OUT/summary.md says per scenario and claim at how many seeds it holds, with every metric's mean and 95 % interval across seeds.\n\nExamples:\n  nearmiss reproduce --quick --out runs/quick\n  nearmiss reproduce --full --out runs/full --seed 3\n  nearmiss reproduce --quick --scenarios halting-car,merge --out runs/two\n  nearmiss reproduce --full --out runs/full --resume     # continue an interrupted study\n  nearmiss reproduce --quick --seeds 5 --out runs/five    # master seeds 0..4"
 )]
 pub struct Args {
     /// The quick preset (default).
     #[arg(long, conflicts_with = "full")]
     quick: bool,
+    /// The camera preset: the paper's CARLA half (100 demonstrations per mode, camera
+    /// networks, the high level on their features) on the scenarios' camera variants.
+    #[arg(long, conflicts_with_all = ["quick", "full"])]
+    camera: bool,
     /// The full preset: paper-scale data.
     #[arg(long)]
     full: bool,
@@ -40,6 +44,12 @@ pub struct Args {
     /// Override the preset's demonstration episodes per mode.
     #[arg(long, value_parser = crate::bounds::demonstrations)]
     demonstrations: Option<u64>,
+    /// Override the preset's upper bound on imitation epochs (CoIL and IL, every scenario).
+    #[arg(long, value_parser = crate::bounds::epochs)]
+    epochs: Option<usize>,
+    /// Override the preset's imitation samples per epoch (CoIL and IL, every scenario).
+    #[arg(long, value_parser = crate::bounds::samples_per_epoch)]
+    samples_per_epoch: Option<usize>,
     /// Override the preset's PPO timesteps (for every scenario).
     #[arg(long, value_parser = crate::bounds::timesteps)]
     timesteps: Option<u64>,
@@ -60,6 +70,8 @@ pub struct Args {
 pub fn run(args: Args) -> Result<()> {
     let mut config = if args.full {
         StudyConfig::full(args.seed)
+    } else if args.camera {
+        StudyConfig::camera(args.seed)
     } else {
         StudyConfig::quick(args.seed)
     };
@@ -79,6 +91,18 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(n) = args.eval_episodes {
         config.eval_episodes = n;
+    }
+    let trainings = std::iter::once(&mut config.imitation)
+        .chain(std::iter::once(&mut config.plain_imitation))
+        .chain(config.scenario_imitation.values_mut());
+    for t in trainings {
+        if let Some(e) = args.epochs {
+            t.max_epochs = e;
+            t.patience = t.patience.min(e);
+        }
+        if let Some(n) = args.samples_per_epoch {
+            t.samples_per_epoch = n;
+        }
     }
     for given in &args.human_demonstrations {
         let Some((name, dir)) = given.split_once('=') else {
@@ -104,12 +128,15 @@ pub fn run(args: Args) -> Result<()> {
     let unknown: Vec<&String> = config
         .scenarios
         .iter()
-        .filter(|s| !PAPER_SCENARIOS.contains(&s.as_str()) && !std::path::Path::new(s).exists())
+        .filter(|s| {
+            nearmiss_scenarios::Scenario::builtin(s).is_none() && !std::path::Path::new(s).exists()
+        })
         .collect();
     if !unknown.is_empty() {
         user_bail!(
-            "unknown scenarios {unknown:?}; built-in: {}",
-            PAPER_SCENARIOS.join(", ")
+            "unknown scenarios {unknown:?}; built-in: {} and their camera variants ({})",
+            PAPER_SCENARIOS.join(", "),
+            CAMERA_SCENARIOS.join(", ")
         );
     }
     let seeds = match &args.seeds {
