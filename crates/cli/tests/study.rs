@@ -417,5 +417,8 @@ fn reproduce_camera_trains_and_evaluates_from_images() {
     assert_eq!(card("hreil")["input"], "camera-features");
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();
     assert!(report.contains("## cross-traffic-camera"), "{report}");
+    // The frame strip: what the camera saw where H-ReIL switched.
+    assert!(out.join("cross-traffic-camera/figures/frames.png").exists());
+    assert!(report.contains("cross-traffic-camera/figures/frames.png"), "{report}");
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -81,27 +81,46 @@ impl Models {
                 .into());
             }
         }
-        let hl = hreil
-            .map(|d| HighLevelModel::load(d, scenario))
-            .transpose()?;
-        if let (Some(h), Some(d)) = (&hl, hreil) {
-            if h.input != HighLevelInput::State {
-                return Err(ModelError::Mismatch {
-                    path: d.display().to_string(),
-                    message: "this high-level policy reads a camera network's features: \
-                              evaluate it with its camera model"
-                        .into(),
-                }
-                .into());
-            }
-            h.check_low_level(coil)?;
-        }
+        let hl = load_high_level(scenario, hreil, HighLevelInput::State, coil)?;
         Ok(Self {
             coil: coil_model,
             il: il_model,
             hreil: hl,
         })
     }
+}
+
+/// Loads the high-level policy in `dir` (if given), refusing one that reads another `input`
+/// or was trained over other modes than those in `modes`.
+fn load_high_level(
+    scenario: &Scenario,
+    dir: Option<&Path>,
+    input: HighLevelInput,
+    modes: Option<&Path>,
+) -> Result<Option<HighLevelModel>, HighLevelModelError> {
+    let Some(dir) = dir else {
+        return Ok(None);
+    };
+    let model = HighLevelModel::load(dir, scenario)?;
+    if model.input != input {
+        let message = match input {
+            HighLevelInput::State => {
+                "this high-level policy reads a camera network's features: evaluate it with its \
+                 camera model"
+            }
+            HighLevelInput::CameraFeatures => {
+                "this high-level policy reads the state observation, not a camera network's \
+                 features: train it with train-high-level --low-level CAMERA_MODEL"
+            }
+        };
+        return Err(ModelError::Mismatch {
+            path: dir.display().to_string(),
+            message: message.into(),
+        }
+        .into());
+    }
+    model.check_low_level(modes)?;
+    Ok(Some(model))
 }
 
 /// The trained models of one camera scenario.
@@ -138,22 +157,7 @@ impl CameraModels {
                 .into());
             }
         }
-        let hl = hreil
-            .map(|d| HighLevelModel::load(d, scenario))
-            .transpose()?;
-        if let (Some(h), Some(d)) = (&hl, hreil) {
-            if h.input != HighLevelInput::CameraFeatures {
-                return Err(ModelError::Mismatch {
-                    path: d.display().to_string(),
-                    message: "this high-level policy reads the state observation, not a camera \
-                              network's features: train it with train-high-level --low-level \
-                              CAMERA_MODEL"
-                        .into(),
-                }
-                .into());
-            }
-            h.check_low_level(Some(modes))?;
-        }
+        let hl = load_high_level(scenario, hreil, HighLevelInput::CameraFeatures, Some(modes))?;
         Ok(Self {
             modes: modes_model,
             il: il_model,

@@ -135,6 +135,28 @@ pub fn draw_figures(
             rel("completion"),
         ));
     }
+    // A camera scenario: what the cameras saw where H-ReIL switched mode (a difficult episode).
+    if !s.cameras.is_empty() {
+        if let Some(h) = results.iter().find(|r| r.name == "hreil") {
+            if let Some(rec) = h
+                .recordings
+                .iter()
+                .find(|r| is_difficult(r))
+                .or(h.recordings.first())
+            {
+                let seed = config.eval_seed(s.name());
+                let path = dir.join("frames.png");
+                crate::frames::frame_strip(s, rec, seed, SettingChoice::Mixed, modes, &path)?;
+                made.push((
+                    format!(
+                        "What the cameras saw where H-ReIL switched (episode {})",
+                        rec.summary.episode
+                    ),
+                    format!("{name}/figures/frames.png"),
+                ));
+            }
+        }
+    }
     // PPO's learning curve.
     let csv_path = hreil.join("training.csv");
     let csv = std::fs::read_to_string(&csv_path).map_err(io(&csv_path))?;

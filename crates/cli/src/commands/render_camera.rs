@@ -7,12 +7,13 @@
 //! docs/camera.md.
 
 use anyhow::Result;
-use nearmiss_camera::{Frame, Ground, ImageKind, Layers, Renderer};
-use nearmiss_figures::{Panel, SheetRow};
+use nearmiss_camera::Ground;
+use nearmiss_figures::SheetRow;
 use nearmiss_scenarios::rng::{episode_rng, Process};
 use nearmiss_scenarios::{Env, Policy, Scenario};
-use nearmiss_sim::render::{render_pixmap, RenderOptions};
+use nearmiss_sim::render::RenderOptions;
 use nearmiss_sim::EntityId;
+use nearmiss_study::frames::moment_panels;
 use std::sync::Arc;
 
 /// Which cameras to show: one by name, or `all`.
@@ -49,45 +50,8 @@ pub fn panels(
     opts: &RenderOptions,
     ground: &Ground,
 ) -> Result<SheetRow> {
-    let scenario = env.scenario();
-    let pixmap = render_pixmap(env.world(), opts)?;
-    let rgb = pixmap
-        .data()
-        .chunks_exact(4)
-        .flat_map(|p| [p[0], p[1], p[2]])
-        .collect();
-    let mut row = vec![Panel {
-        label: format!("{}, {:.1} s", scenario.name(), env.world().t),
-        width: pixmap.width(),
-        height: pixmap.height(),
-        rgb,
-    }];
-    let mut frame = Frame::default();
-    for &i in cameras {
-        let setup = &scenario.cameras[i];
-        let image = &env.observation().images[i];
-        if setup.kind != ImageKind::Rgb {
-            let mut r = Renderer::new(setup.camera);
-            let layers = Layers {
-                rgb: true,
-                depth: false,
-            };
-            r.render(env.world(), env.ego(), Some(ground), layers, &mut frame);
-            row.push(Panel {
-                label: format!("{} (RGB view)", setup.name),
-                width: frame.width,
-                height: frame.height,
-                rgb: std::mem::take(&mut frame.rgb),
-            });
-        }
-        row.push(Panel {
-            label: format!("{} ({})", setup.name, setup.kind.as_str()),
-            width: image.width,
-            height: image.height,
-            rgb: image.to_display_rgb(),
-        });
-    }
-    Ok(row)
+    let label = format!("{}, {:.1} s", env.scenario().name(), env.world().t);
+    Ok(moment_panels(env, cameras, opts, ground, label)?)
 }
 
 /// The row of the docs figure for `scenario`: a difficult episode of its last mode, at the
