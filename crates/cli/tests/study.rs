@@ -419,6 +419,9 @@ fn reproduce_camera_trains_and_evaluates_from_images() {
     assert!(report.contains("## cross-traffic-camera"), "{report}");
     // The frame strip: what the camera saw where H-ReIL switched.
     assert!(out.join("cross-traffic-camera/figures/frames.png").exists());
-    assert!(report.contains("cross-traffic-camera/figures/frames.png"), "{report}");
+    assert!(
+        report.contains("cross-traffic-camera/figures/frames.png"),
+        "{report}"
+    );
     let _ = std::fs::remove_dir_all(&out);
 }
