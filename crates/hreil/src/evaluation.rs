@@ -349,6 +349,16 @@ fn mode_set(scenario: &Arc<Scenario>, models: &Models, method: &Method) -> Vec<B
     set.make()
 }
 
+/// t_s of the switching methods: the configured one, else the H-ReIL model's, else the
+/// scenario's.
+fn decision_steps(config: &EvalConfig, hreil: Option<&HighLevelModel>, scenario: &Scenario) -> u32 {
+    config
+        .decision_steps
+        .or(hreil.map(|h| h.decision_steps))
+        .unwrap_or(scenario.spec.decision_steps)
+        .max(1)
+}
+
 /// Evaluates every method on episodes `0..episodes` of `config.seed`.
 pub fn evaluate(
     scenario: &Arc<Scenario>,
@@ -356,11 +366,7 @@ pub fn evaluate(
     methods: &[(String, Method)],
     config: &EvalConfig,
 ) -> Result<Vec<MethodResult>, EvalError> {
-    let t_s = config
-        .decision_steps
-        .or(models.hreil.as_ref().map(|h| h.decision_steps))
-        .unwrap_or(scenario.spec.decision_steps)
-        .max(1);
+    let t_s = decision_steps(config, models.hreil.as_ref(), scenario);
     evaluate_with(scenario, methods, config, |method| {
         driving_env(
             scenario,
@@ -379,11 +385,7 @@ pub fn evaluate_camera(
     methods: &[(String, Method)],
     config: &EvalConfig,
 ) -> Result<Vec<MethodResult>, EvalError> {
-    let t_s = config
-        .decision_steps
-        .or(models.hreil.as_ref().map(|h| h.decision_steps))
-        .unwrap_or(scenario.spec.decision_steps)
-        .max(1);
+    let t_s = decision_steps(config, models.hreil.as_ref(), scenario);
     evaluate_with(scenario, methods, config, |method| {
         let model = match (method, &models.il) {
             (Method::Il, Some(il)) => il,

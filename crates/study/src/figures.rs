@@ -18,6 +18,15 @@ fn stats(r: &MethodResult) -> fig::MethodStats {
     }
 }
 
+/// The H-ReIL episode the figures show: its first difficult recording, else its first.
+fn shown_hreil_episode(results: &[MethodResult]) -> Option<&Recording> {
+    let h = results.iter().find(|r| r.name == "hreil")?;
+    h.recordings
+        .iter()
+        .find(|r| is_difficult(r))
+        .or(h.recordings.first())
+}
+
 fn mode_of(method: &str, mode: usize) -> usize {
     if method == "il" {
         fig::NO_MODE
@@ -71,31 +80,24 @@ pub fn draw_figures(
         made.push(("Speed against position".into(), rel("speed")));
     }
     // One difficult H-ReIL episode in the plane.
-    if let Some(h) = results.iter().find(|r| r.name == "hreil") {
-        if let Some(rec) = h
-            .recordings
-            .iter()
-            .find(|r| is_difficult(r))
-            .or(h.recordings.first())
-        {
-            let scene = trajectory_scene(s, rec, modes);
-            fig::trajectory(
-                &format!(
-                    "{name}: H-ReIL, episode {} ({})",
-                    rec.summary.episode,
-                    if rec.summary.collision {
-                        "collision"
-                    } else if rec.summary.destination {
-                        "arrived"
-                    } else {
-                        "timed out"
-                    }
-                ),
-                &scene,
-                &dir.join("trajectory"),
-            )?;
-            made.push(("Trajectory coloured by mode".into(), rel("trajectory")));
-        }
+    if let Some(rec) = shown_hreil_episode(results) {
+        let scene = trajectory_scene(s, rec, modes);
+        fig::trajectory(
+            &format!(
+                "{name}: H-ReIL, episode {} ({})",
+                rec.summary.episode,
+                if rec.summary.collision {
+                    "collision"
+                } else if rec.summary.destination {
+                    "arrived"
+                } else {
+                    "timed out"
+                }
+            ),
+            &scene,
+            &dir.join("trajectory"),
+        )?;
+        made.push(("Trajectory coloured by mode".into(), rel("trajectory")));
     }
     // Completion rate against the time limit (the paper: Cross Traffic, 500 runs).
     if name == "cross-traffic" {
@@ -137,24 +139,17 @@ pub fn draw_figures(
     }
     // A camera scenario: what the cameras saw where H-ReIL switched mode (a difficult episode).
     if !s.cameras.is_empty() {
-        if let Some(h) = results.iter().find(|r| r.name == "hreil") {
-            if let Some(rec) = h
-                .recordings
-                .iter()
-                .find(|r| is_difficult(r))
-                .or(h.recordings.first())
-            {
-                let seed = config.eval_seed(s.name());
-                let path = dir.join("frames.png");
-                crate::frames::frame_strip(s, rec, seed, SettingChoice::Mixed, modes, &path)?;
-                made.push((
-                    format!(
-                        "What the cameras saw where H-ReIL switched (episode {})",
-                        rec.summary.episode
-                    ),
-                    format!("{name}/figures/frames.png"),
-                ));
-            }
+        if let Some(rec) = shown_hreil_episode(results) {
+            let seed = config.eval_seed(s.name());
+            let path = dir.join("frames.png");
+            crate::frames::frame_strip(s, rec, seed, SettingChoice::Mixed, modes, &path)?;
+            made.push((
+                format!(
+                    "What the cameras saw where H-ReIL switched (episode {})",
+                    rec.summary.episode
+                ),
+                format!("{name}/figures/frames.png"),
+            ));
         }
     }
     // PPO's learning curve.
