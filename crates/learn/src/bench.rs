@@ -127,6 +127,8 @@ pub struct CameraNetworkBench {
     /// A batch of 256 observations' features and heads, microseconds.
     pub forward_256_us: f64,
     /// Adam steps on minibatches of 64, training samples per second.
+    pub train_64_samples_per_sec: f64,
+    /// Adam steps on minibatches of 256 (the camera trainer's default), samples per second.
     pub train_samples_per_sec: f64,
 }
 
@@ -180,21 +182,27 @@ pub fn camera_network(
     let mut tnet = CameraNetwork::new(shape, 1, &train_device);
     let mut optim = AdamConfig::new().init();
     let a = shape.outputs();
-    let target = Tensor::<2>::zeros([64, a], &train_device);
     let ones = Tensor::<2>::ones([1, a], &train_device);
-    let masks: Vec<(Tensor<2>, usize)> = (0..shape.branches)
-        .map(|_| (Tensor::<2>::ones([64, 1], &train_device), 64))
-        .collect();
-    let step_us = time(10, &mut || {
-        let out = tnet.forward_all(images(64, &train_device), state(64, &train_device));
-        let loss = branched_l1_loss(&out, &target, &masks, &ones);
-        let grads = GradientsParams::from_grads(loss.backward(), &tnet);
-        tnet = optim.step(1e-4, tnet.clone(), grads);
-    });
+    // Microseconds of one Adam step on a minibatch of `n` (forward, L1 loss, backward, step).
+    let mut train_step_us = |n: usize, reps: usize| {
+        let target = Tensor::<2>::zeros([n, a], &train_device);
+        let masks: Vec<(Tensor<2>, usize)> = (0..shape.branches)
+            .map(|_| (Tensor::<2>::ones([n, 1], &train_device), n))
+            .collect();
+        time(reps, &mut || {
+            let out = tnet.forward_all(images(n, &train_device), state(n, &train_device));
+            let loss = branched_l1_loss(&out, &target, &masks, &ones);
+            let grads = GradientsParams::from_grads(loss.backward(), &tnet);
+            tnet = optim.step(1e-4, tnet.clone(), grads);
+        })
+    };
+    let step_64_us = train_step_us(64, 10);
+    let step_256_us = train_step_us(256, 3);
     CameraNetworkBench {
         device: name.into(),
         features_1_us,
         forward_256_us,
-        train_samples_per_sec: 64.0 * 1e6 / step_us,
+        train_64_samples_per_sec: 64.0 * 1e6 / step_64_us,
+        train_samples_per_sec: 256.0 * 1e6 / step_256_us,
     }
 }

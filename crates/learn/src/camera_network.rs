@@ -180,8 +180,13 @@ impl ConvEncoder {
     /// (values in [0, 1]).
     pub fn forward(&self, x: Tensor<4>) -> Tensor<2> {
         let mut h = x;
-        for c in &self.convs {
-            h = self.activation.forward(c.forward(h));
+        for (i, c) in self.convs.iter().enumerate() {
+            let z = if i == 0 {
+                space_to_depth_conv(c, h)
+            } else {
+                c.forward(h)
+            };
+            h = self.activation.forward(z);
         }
         let h: Tensor<2> = h.flatten(1, 3);
         self.activation.forward(self.dense.forward(h))
@@ -308,6 +313,53 @@ pub fn image_batch(bytes: &[u8], shape: ImageShape, device: &Device) -> Tensor<4
     Tensor::<4>::from_data(TensorData::new(out, [n, c, h, w]), device)
 }
 
+/// `conv` (unpadded, undilated) of `x` `[batch, channels, height, width]`, computed as the
+/// same convolution of the space-to-depth image when the stride divides the kernel.
+///
+/// Why: burn-flex runs a convolution of few input channels (the image layer: 1 or 3
+/// channels) on a direct path whose inner loop strides through memory at the layer's
+/// stride; it was 42 % of Cross Traffic's camera training time (`perf`). Folding each
+/// s × s block of pixels into channels makes the k × k, stride-s layer an exact
+/// (k/s) × (k/s), stride-1 one over s² times the channels, which burn-flex runs through its
+/// matrix product. (Writing the whole layer as patches · W in burn's tensor ops was slower
+/// still: Cross Traffic's training 620 samples/s against 1,050 this way, same session.)
+/// The stored weights keep the usual `[filters, channels, k, k]` layout, so model files do
+/// not depend on this; the tests check it against burn's `Conv2d`, values and gradients.
+pub fn space_to_depth_conv(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let ([s, _], [k, _]) = (conv.stride, conv.kernel_size);
+    if s < 2 || k % s != 0 || conv.dilation != [1, 1] || conv.groups != 1 {
+        return conv.forward(x);
+    }
+    let [n, c, h, w] = x.dims();
+    let (hb, wb) = (h / s, w / s);
+    // Rows and columns past the last whole block are never read: when s divides k the
+    // last window ends at s·(out − 1) + k = s·⌊(h − k)/s⌋ + k ≤ s·⌊h/s⌋.
+    let x = if hb * s != h || wb * s != w {
+        x.slice([0..n, 0..c, 0..hb * s, 0..wb * s])
+    } else {
+        x
+    };
+    // x[b, ch, hb·s + dy, wb·s + dx] → x'[b, (ch, dy, dx), hb, wb].
+    let x = x
+        .reshape([n, c, hb, s, wb, s])
+        .permute([0, 1, 3, 5, 2, 4])
+        .reshape([n, c * s * s, hb, wb]);
+    // w[f, ch, ky·s + dy, kx·s + dx] → w'[f, (ch, dy, dx), ky, kx].
+    let weight = conv.weight.val();
+    let [f, _, _, _] = weight.dims();
+    let kb = k / s;
+    let weight = weight
+        .reshape([f, c, kb, s, kb, s])
+        .permute([0, 1, 3, 5, 2, 4])
+        .reshape([f, c * s * s, kb, kb]);
+    burn::tensor::module::conv2d(
+        x,
+        weight,
+        conv.bias.as_ref().map(|b| b.val()),
+        burn::tensor::ops::ConvOptions::new([1, 1], [0, 0], [1, 1], 1),
+    )
+}
+
 /// A convolution without padding and with burn's default bounds, drawn from `rng`.
 fn seeded_conv(inputs: usize, layer: ConvLayer, rng: &mut ChaCha8Rng, device: &Device) -> Conv2d {
     let fan_in = inputs * layer.kernel * layer.kernel;
@@ -347,6 +399,91 @@ mod tests {
             height: 84,
             width: 84,
             channels: 1,
+        }
+    }
+
+    #[test]
+    fn the_space_to_depth_form_is_burns_convolution() {
+        let device = Device::default();
+        let mut rng = ChaCha8Rng::seed_from_u64(3);
+        // Strides dividing the kernel (the default image layer among them), sizes with and
+        // without a partial last block, and layers it cannot fold (burn's own, unchanged).
+        for (channels, side, kernel, stride) in [
+            (1, 84, 8, 4),
+            (3, 84, 8, 4),
+            (2, 30, 4, 2),
+            (2, 23, 6, 3),
+            (1, 17, 3, 2),
+            (2, 9, 3, 1),
+        ] {
+            let layer = ConvLayer {
+                filters: 5,
+                kernel,
+                stride,
+            };
+            let conv = seeded_conv(channels, layer, &mut rng, &device);
+            let len = 2 * channels * side * side;
+            let x = Tensor::<4>::from_data(
+                TensorData::new(
+                    (0..len)
+                        .map(|i| ((i * 7919) % 257) as f32 / 257.0)
+                        .collect::<Vec<f32>>(),
+                    [2, channels, side, side],
+                ),
+                &device,
+            );
+            let case = format!("{channels}×{side}², {kernel}/{stride}");
+            let (burn, ours) = (conv.forward(x.clone()), space_to_depth_conv(&conv, x));
+            assert_eq!(burn.dims(), ours.dims(), "{case}");
+            let (a, b) = (
+                burn.into_data().try_to_vec::<f32>().unwrap(),
+                ours.into_data().try_to_vec::<f32>().unwrap(),
+            );
+            let worst = a
+                .iter()
+                .zip(&b)
+                .map(|(p, q)| (p - q).abs())
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-5, "{case}: {worst}");
+        }
+    }
+
+    #[test]
+    fn its_gradients_are_burns() {
+        let device = Device::default().autodiff();
+        let mut rng = ChaCha8Rng::seed_from_u64(4);
+        let layer = ConvLayer {
+            filters: 4,
+            kernel: 4,
+            stride: 2,
+        };
+        let conv = seeded_conv(3, layer, &mut rng, &device);
+        let x = Tensor::<4>::from_data(
+            TensorData::new(
+                (0..2 * 3 * 10 * 10)
+                    .map(|i| ((i * 31) % 17) as f32 / 17.0)
+                    .collect::<Vec<f32>>(),
+                [2, 3, 10, 10],
+            ),
+            &device,
+        );
+        let grads_of = |y: Tensor<4>| {
+            let g = (y.clone() * y).sum().backward();
+            let w = conv.weight.grad(&g).unwrap().into_data();
+            let b = conv.bias.as_ref().unwrap().grad(&g).unwrap().into_data();
+            [w, b].map(|d| d.try_to_vec::<f32>().unwrap())
+        };
+        let (burn, ours) = (
+            grads_of(conv.forward(x.clone())),
+            grads_of(space_to_depth_conv(&conv, x)),
+        );
+        for (a, b) in burn.iter().zip(&ours) {
+            let worst = a
+                .iter()
+                .zip(b)
+                .map(|(p, q)| (p - q).abs() / p.abs().max(1.0))
+                .fold(0f32, f32::max);
+            assert!(worst < 1e-4, "{worst}");
         }
     }
 

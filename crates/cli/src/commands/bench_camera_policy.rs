@@ -158,8 +158,8 @@ pub fn run(args: CameraPolicyArgs) -> Result<()> {
             );
             for b in backends {
                 println!(
-                    "  {}: features of 1 {:.0} µs · forward of 256 {:.0} µs · training {:.0} samples/s",
-                    b.device, b.features_1_us, b.forward_256_us, b.train_samples_per_sec
+                    "  {}: features of 1 {:.0} µs · forward of 256 {:.0} µs · training {:.0} samples/s (minibatches of 256; {:.0} at 64)",
+                    b.device, b.features_1_us, b.forward_256_us, b.train_samples_per_sec, b.train_64_samples_per_sec
                 );
             }
         }
