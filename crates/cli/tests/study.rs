@@ -413,6 +413,20 @@ fn reproduce_camera_trains_and_evaluates_from_images() {
         serde_json::from_slice(&std::fs::read(dir.join(d).join("model.json")).unwrap()).unwrap()
     };
     assert_eq!(card("coil")["format"], "nearmiss-camera-low-level-1");
+    // The preset's two DAgger rounds for Cross Traffic: the learned modes drove, the experts
+    // labelled, and the last network trained on all of it.
+    for r in [1, 2] {
+        for mode in ["aggressive", "timid"] {
+            let f = out.join(format!(
+                "cross-traffic-camera/data/dagger{r}-{mode}.parquet"
+            ));
+            assert!(f.exists(), "{}", f.display());
+        }
+    }
+    assert_eq!(card("coil-round0")["format"], "nearmiss-camera-low-level-1");
+    assert_eq!(card("coil-round1")["format"], "nearmiss-camera-low-level-1");
+    let trained_on = card("coil")["data"].as_array().map_or(0, Vec::len);
+    assert_eq!(trained_on, 6, "{}", card("coil"));
     assert_eq!(card("il")["kind"], "plain");
     assert_eq!(card("hreil")["input"], "camera-features");
     let report = std::fs::read_to_string(out.join("report.md")).unwrap();

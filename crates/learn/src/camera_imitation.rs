@@ -482,6 +482,61 @@ mod tests {
         assert_eq!(run(), run());
     }
 
+    /// burn's CPU backend splits large convolutions and matrix products over rayon's threads
+    /// (the workspace enables its `rayon` feature). It splits outputs, never a sum, so the
+    /// weights must not depend on the thread count. The images are the study's size and the
+    /// layers its default, so that the parallel paths are the ones taken.
+    #[test]
+    fn the_same_weights_whatever_the_thread_count() {
+        use rand::RngExt;
+        let im = ImageShape {
+            height: 84,
+            width: 84,
+            channels: 1,
+        };
+        let samples = 300;
+        let mut rng = ChaCha8Rng::seed_from_u64(5);
+        let data = CameraDataset {
+            state: Dataset {
+                inputs: 2,
+                outputs: 1,
+                x: (0..2 * samples).map(|_| rng.random::<f32>()).collect(),
+                y: (0..samples).map(|_| rng.random_range(-1.0..1.0)).collect(),
+                branch: (0..samples).map(|i| (i % 2) as u8).collect(),
+                group: (0..samples).map(|i| (i / 10) as u64).collect(),
+            },
+            images: vec![im],
+            pixels: vec![(0..samples * im.len())
+                .map(|_| rng.random::<u8>())
+                .collect()],
+        };
+        let c = TrainConfig {
+            batch_size: 128,
+            max_epochs: 1,
+            samples_per_epoch: 256,
+            ..config()
+        };
+        let weights = |threads: usize| {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(threads)
+                .build()
+                .unwrap();
+            pool.install(|| {
+                train_camera(
+                    &data,
+                    &heads(),
+                    &CameraLayers::default(),
+                    &c,
+                    &crate::default_device(),
+                    |_| {},
+                )
+                .unwrap()
+                .weights
+            })
+        };
+        assert_eq!(weights(1), weights(2));
+    }
+
     #[test]
     fn refuses_images_that_do_not_match_the_samples() {
         let mut data = synthetic(10);

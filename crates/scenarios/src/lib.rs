@@ -33,6 +33,6 @@ pub use episode::{
 pub use expert::{Expert, ModeSwitcher, SwitchRule};
 pub use observation::Observation;
 pub use policy::Policy;
-pub use scenario::{PolicyNameError, Scenario, BUILTIN, MAX_STEERING_NOISE};
+pub use scenario::{PolicyNameError, Scenario, BUILTIN, MAX_ACCEL_NOISE, MAX_STEERING_NOISE};
 pub use spec::{ScenarioSpec, SpecError};
 pub use vec_env::VecEnv;

@@ -48,54 +48,93 @@ impl<P: Policy + ?Sized> Policy for Box<P> {
     }
 }
 
-/// A policy whose steering is perturbed, for demonstrations with noise injected (DART,
+/// A policy whose actions are perturbed, for demonstrations with noise injected (DART,
 /// Laskey et al. 2017): driven by it while the clean expert labels each state (`nearmiss
-/// collect --driver noisy:SD:MODE`), the demonstrations hold the small lateral errors a
-/// learned mode makes, each labelled with the expert's correction.
+/// collect --driver noisy:SD:MODE`), the demonstrations hold the small errors a learned mode
+/// makes, each labelled with the expert's correction. Steering errors give Merge's lateral
+/// recoveries; acceleration errors (`noisy:SD,ACCEL_SD:MODE`) the speeds a learned mode reaches
+/// when it smooths an expert's sharp go/brake rule (Cross Traffic's creep to the corner).
 ///
-/// The error is a bias drawn once per episode plus white noise drawn every step, both normal
-/// with standard deviation `sd` radians. The draws come from a stream of their own, so the
-/// wrapped policy draws what it would unperturbed.
+/// Each channel's error is a bias drawn once per episode plus white noise drawn every step,
+/// both normal with the channel's standard deviation. Each channel draws from a stream of its
+/// own, so the wrapped policy draws what it would unperturbed, and adding acceleration noise
+/// leaves the steering errors as they were.
 #[derive(Debug)]
-pub struct SteeringNoise<P> {
+pub struct ActionNoise<P> {
     inner: P,
+    steering: Channel,
+    acceleration: Channel,
+}
+
+/// One perturbed action channel: its standard deviation, this episode's bias and its stream.
+#[derive(Debug)]
+struct Channel {
     sd: f64,
     bias: f64,
     rng: Option<Rng>,
 }
 
-impl<P: Policy> SteeringNoise<P> {
-    /// `inner` with steering errors of standard deviation `sd` (radians).
-    pub fn new(inner: P, sd: f64) -> Self {
+impl Channel {
+    fn new(sd: f64) -> Self {
         Self {
-            inner,
             sd,
             bias: 0.0,
             rng: None,
         }
     }
 
-    fn normal(&mut self) -> f64 {
-        use rand_distr::{Distribution, StandardNormal};
-        let z: f64 = StandardNormal.sample(self.rng.as_mut().expect("reset first"));
-        self.sd * z
-    }
-}
-
-impl<P: Policy> Policy for SteeringNoise<P> {
-    fn reset(&mut self, rng: &mut Rng) {
+    /// Starts an episode on the policy's stream `rng`, offset by `tag` so that no two
+    /// channels (nor the wrapped policy) share draws.
+    fn reset(&mut self, rng: &Rng, tag: u64) {
         let mut own = rng.clone();
-        own.set_stream(rng.get_stream() ^ (1 << 40));
+        own.set_stream(rng.get_stream() ^ (tag << 40));
         own.set_word_pos(0);
         self.rng = Some(own);
         self.bias = self.normal();
+    }
+
+    fn normal(&mut self) -> f64 {
+        use rand_distr::{Distribution, StandardNormal};
+        if self.sd == 0.0 {
+            return 0.0;
+        }
+        let z: f64 = StandardNormal.sample(self.rng.as_mut().expect("reset first"));
+        self.sd * z
+    }
+
+    fn perturb(&mut self, value: f64) -> f64 {
+        if self.sd == 0.0 {
+            return value;
+        }
+        value + self.bias + self.normal()
+    }
+}
+
+impl<P: Policy> ActionNoise<P> {
+    /// `inner` with steering errors of standard deviation `steering_sd` (radians) and
+    /// acceleration errors of `accel_sd` (m/s²).
+    pub fn new(inner: P, steering_sd: f64, accel_sd: f64) -> Self {
+        Self {
+            inner,
+            steering: Channel::new(steering_sd),
+            acceleration: Channel::new(accel_sd),
+        }
+    }
+}
+
+impl<P: Policy> Policy for ActionNoise<P> {
+    fn reset(&mut self, rng: &mut Rng) {
+        self.steering.reset(rng, 1);
+        self.acceleration.reset(rng, 2);
         self.inner.reset(rng);
     }
 
     fn act(&mut self, obs: &Observation, rng: &mut Rng) -> Control {
         let u = self.inner.act(obs, rng);
-        let e = self.bias + self.normal();
-        Control::new(u.steering + e, u.acceleration)
+        Control::new(
+            self.steering.perturb(u.steering),
+            self.acceleration.perturb(u.acceleration),
+        )
     }
 
     fn observe(&mut self, obs: &Observation, rng: &mut Rng) {

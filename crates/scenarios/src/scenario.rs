@@ -4,7 +4,7 @@
 use crate::camera_spec::CameraSetup;
 use crate::expert::{Expert, ExpertContext, ModeSwitcher, SwitchRule};
 use crate::observation::Component;
-use crate::policy::{Policy, SteeringNoise};
+use crate::policy::{ActionNoise, Policy};
 use crate::route::Route;
 use crate::spec::{ScenarioSpec, SpecError};
 use nearmiss_camera::{Ground, ImageKind};
@@ -67,6 +67,10 @@ pub fn builtins() -> impl Iterator<Item = (&'static str, &'static str)> {
 /// The largest steering noise `noisy:SD:MODE` accepts, radians: beyond a radian the "expert"
 /// only drives in circles, and huge values overflow the steering to infinity.
 pub const MAX_STEERING_NOISE: f64 = 1.0;
+
+/// The largest acceleration noise `noisy:SD,ACCEL_SD:MODE` accepts, m/s²: beyond it the error
+/// outweighs every scenario's whole acceleration range.
+pub const MAX_ACCEL_NOISE: f64 = 5.0;
 
 /// Why a policy name was refused.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -295,7 +299,8 @@ impl Scenario {
     /// The policy called `name`: a mode name (its expert), `random-mode` (a uniformly random
     /// mode every `decision_steps` steps), `hand-switch` (the file's hand-written rule) or
     /// `noisy:SD:MODE` (the mode's expert with steering errors of standard deviation SD
-    /// radians, [`SteeringNoise`]: demonstrations with noise injected).
+    /// radians, [`ActionNoise`]: demonstrations with noise injected) or `noisy:SD,ACCEL_SD:MODE`
+    /// (also acceleration errors of ACCEL_SD m/s²).
     pub fn named_policy(&self, name: &str) -> Option<Box<dyn Policy>> {
         self.policy(name).ok()
     }
@@ -303,8 +308,9 @@ impl Scenario {
     /// [`Scenario::named_policy`], saying why a name is refused.
     ///
     /// # Errors
-    /// A `noisy:SD:MODE` whose SD is not in [0, [`MAX_STEERING_NOISE`]] or whose mode is not
-    /// the scenario's, or an unknown name.
+    /// A `noisy:SD[,ACCEL_SD]:MODE` whose SD is not in [0, [`MAX_STEERING_NOISE`]], whose
+    /// ACCEL_SD is not in [0, [`MAX_ACCEL_NOISE`]] or whose mode is not the scenario's, or an
+    /// unknown name.
     pub fn policy(&self, name: &str) -> Result<Box<dyn Policy>, PolicyNameError> {
         let steps = self.spec.decision_steps;
         if let Some(rest) = name.strip_prefix("noisy:") {
@@ -312,9 +318,12 @@ impl Scenario {
                 given: name.to_string(),
                 problem,
             };
-            let Some((sd, mode)) = rest.split_once(':') else {
-                return Err(bad("expected noisy:SD:MODE".into()));
+            let Some((sds, mode)) = rest.split_once(':') else {
+                return Err(bad(
+                    "expected noisy:SD:MODE or noisy:SD,ACCEL_SD:MODE".into()
+                ));
             };
+            let (sd, accel_sd) = sds.split_once(',').unwrap_or((sds, "0"));
             let sd = match sd.trim().parse::<f64>() {
                 Ok(v) if (0.0..=MAX_STEERING_NOISE).contains(&v) => v,
                 _ => {
@@ -324,13 +333,22 @@ impl Scenario {
                     )))
                 }
             };
+            let accel_sd = match accel_sd.trim().parse::<f64>() {
+                Ok(v) if (0.0..=MAX_ACCEL_NOISE).contains(&v) => v,
+                _ => {
+                    return Err(bad(format!(
+                        "the acceleration noise ACCEL_SD must be a number of m/s² in [0, \
+                         {MAX_ACCEL_NOISE}], got {accel_sd:?}"
+                    )))
+                }
+            };
             let Some(i) = self.spec.mode_index(mode) else {
                 return Err(bad(format!(
                     "no mode named {mode:?}; expected one of: {}",
                     self.spec.mode_names().join(", ")
                 )));
             };
-            return Ok(Box::new(SteeringNoise::new(self.expert(i), sd)));
+            return Ok(Box::new(ActionNoise::new(self.expert(i), sd, accel_sd)));
         }
         let unknown = || PolicyNameError::Unknown {
             given: name.to_string(),
@@ -368,6 +386,7 @@ impl Scenario {
         v.push("random-mode".into());
         v.push("hand-switch".into());
         v.push("noisy:SD:MODE".into());
+        v.push("noisy:SD,ACCEL_SD:MODE".into());
         v
     }
 
@@ -393,7 +412,7 @@ mod tests {
     }
 
     #[test]
-    fn noisy_policies_perturb_only_the_steering() {
+    fn noisy_policies_perturb_what_they_are_told() {
         use crate::env::{Env, SettingChoice};
         use crate::episode::run_episodes;
         use crate::rng::{episode_rng, Process};
@@ -405,6 +424,10 @@ mod tests {
             "noisy:x:aggressive",
             "noisy:0.1:nope",
             "noisy:0.1",
+            "noisy:0.1,-1:aggressive",
+            "noisy:0.1,9:aggressive",
+            "noisy:0.1,x:aggressive",
+            "noisy:0.1,nan:aggressive",
         ] {
             assert!(s.named_policy(bad).is_none(), "{bad}");
             let e = s.policy(bad).err().unwrap();
@@ -436,6 +459,17 @@ mod tests {
         assert_eq!(clean.acceleration, noisy.acceleration);
         assert_ne!(clean.steering, noisy.steering);
         assert!((clean.steering - noisy.steering).abs() < 0.2);
+        // Acceleration noise: zero is steering noise alone, draw for draw; otherwise both move.
+        assert_eq!(run("noisy:0.02,0:aggressive"), run("noisy:0.02:aggressive"));
+        let both = act("noisy:0.02,0.5:aggressive");
+        assert_eq!(both.steering, noisy.steering);
+        assert_ne!(both.acceleration, clean.acceleration);
+        assert!((both.acceleration - clean.acceleration).abs() < 4.0);
+        let e = s.policy("noisy:0,9:aggressive").err().unwrap().to_string();
+        assert!(
+            e.contains("ACCEL_SD must be a number of m/s² in [0, 5]"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -62,8 +62,10 @@ pub struct StudyConfig {
     pub recorded_episodes: u64,
     /// DAgger rounds after the first CoIL training, per scenario (absent: none). Each round
     /// lets every learned mode drive `demonstrations_per_mode` episodes labelled by its expert
-    /// and retrains the CoIL network on everything so far. No preset uses it: noise injection
-    /// serves better (docs/imitation.md).
+    /// and retrains the CoIL network on everything so far. The state presets use noise
+    /// injection instead, which serves them better (docs/imitation.md); the camera preset
+    /// uses it for Cross Traffic, whose timid expert's creep rule 100 demonstrations cannot
+    /// teach (docs/camera.md).
     #[serde(default)]
     pub dagger_rounds: BTreeMap<String, u32>,
     /// Noise-injected demonstrations (DART), per scenario: the steering error's standard
@@ -284,6 +286,11 @@ impl StudyConfig {
         c.high_level_restarts = 1;
         c.coil_restarts.clear();
         c.noise_injection.clear();
+        // The timid expert creeps by switching between braking and accelerating along the edge
+        // of its creep window; from 100 demonstrations the network learns the median, keeps
+        // accelerating, and meets the crossing car every time. Letting the learned modes drive
+        // and the experts label (DAgger) teaches it the creep (docs/camera.md).
+        c.dagger_rounds = BTreeMap::from([("cross-traffic-camera".to_string(), 2)]);
         c.eval_episodes = 300;
         c.completion_runs = 0;
         c.recorded_episodes = 20;

@@ -25,6 +25,7 @@ use crate::modes::{check_modes, ModeCheck, COLLISION_BOUND, TIME_BOUND};
 use crate::report::{write_report, write_results};
 use nearmiss_demos::{collect, CollectConfig, Driver};
 use nearmiss_hreil::camera_high_level::train_camera_high_level;
+use nearmiss_hreil::camera_model::{is_camera_model, CameraModel};
 use nearmiss_hreil::evaluation::{
     self, CameraModels, EvalConfig, MethodResult, MethodSummary, Models, Recordings,
 };
@@ -32,7 +33,7 @@ use nearmiss_hreil::high_level_policy::{run_paths, train_high_level, HighLevelMo
 use nearmiss_hreil::low_level::{LowLevelModel, ModelError};
 use nearmiss_learn::camera_imitation::CameraLayers;
 use nearmiss_learn::LearnError;
-use nearmiss_scenarios::policy::SteeringNoise;
+use nearmiss_scenarios::policy::ActionNoise;
 use nearmiss_scenarios::seeds::Purpose;
 use nearmiss_scenarios::{Scenario, SettingChoice, SpecError};
 use serde::Serialize;
@@ -533,7 +534,7 @@ impl ScenarioRun<'_> {
             for (i, f) in noisy_files.iter().enumerate() {
                 let sd = noise.unwrap_or(0.0);
                 let make = || {
-                    Box::new(SteeringNoise::new(s.expert(i), sd))
+                    Box::new(ActionNoise::new(s.expert(i), sd, 0.0))
                         as Box<dyn nearmiss_scenarios::Policy>
                 };
                 let driver = Driver {
@@ -597,10 +598,10 @@ impl ScenarioRun<'_> {
         // The CoIL network learns from both sets; the plain IL baseline stays the paper's.
         let coil_files: Vec<PathBuf> = files.iter().chain(&noisy_files).cloned().collect();
         let rounds = self.config.rounds(s.name());
-        if is_camera(&s) && (rounds > 0 || self.config.coil_restarts(s.name()) > 1) {
+        if is_camera(&s) && self.config.coil_restarts(s.name()) > 1 {
             return Err(StudyError::Output(format!(
-                "{}: DAgger rounds and CoIL restarts are for state networks; a camera \
-                 scenario trains one camera network",
+                "{}: CoIL restarts are for state networks; a camera scenario trains one \
+                 camera network per round",
                 s.name()
             )));
         }
@@ -628,11 +629,9 @@ impl ScenarioRun<'_> {
                 let mut all = coil_files.clone();
                 for r in 1..=rounds {
                     let current = round_dir(r - 1);
-                    let model = LowLevelModel::load(&current, &s)?;
+                    let model = RoundModel::load(&current, &s)?;
                     for (i, mode) in modes.iter().enumerate() {
-                        let make = || {
-                            Box::new(model.branch_policy(i)) as Box<dyn nearmiss_scenarios::Policy>
-                        };
+                        let make = || model.branch_policy(i);
                         let driver = Driver {
                             name: format!("mode:{}:{mode}", current.display()),
                             make: &make,
@@ -650,10 +649,21 @@ impl ScenarioRun<'_> {
                         (r as f64 - 0.5) / rounds as f64,
                         format!("round {r}: retraining on {} files", all.len()),
                     ));
+                    let cfg = me.config.coil_training(s.name(), r);
                     if r == rounds && restarts > 1 {
                         me.train_candidates(&all, r, restarts, &candidate)?;
+                    } else if is_camera(&s) {
+                        let layers = CameraLayers::default();
+                        train_camera_low_level(
+                            &s,
+                            &all,
+                            &round_dir(r),
+                            false,
+                            &cfg,
+                            &layers,
+                            |_| {},
+                        )?;
                     } else {
-                        let cfg = me.config.coil_training(s.name(), r);
                         train_low_level(&s, &all, &round_dir(r), false, &cfg, false, |_| {})?;
                     }
                 }
@@ -799,6 +809,29 @@ impl ScenarioRun<'_> {
             claims,
             figures,
         })
+    }
+}
+
+/// The network a DAgger round lets drive: a state or a camera CoIL network.
+enum RoundModel {
+    State(LowLevelModel),
+    Camera(CameraModel),
+}
+
+impl RoundModel {
+    fn load(dir: &Path, scenario: &Scenario) -> Result<Self, ModelError> {
+        Ok(if is_camera_model(dir) {
+            Self::Camera(CameraModel::load(dir, scenario)?)
+        } else {
+            Self::State(LowLevelModel::load(dir, scenario)?)
+        })
+    }
+
+    fn branch_policy(&self, branch: usize) -> Box<dyn nearmiss_scenarios::Policy> {
+        match self {
+            Self::State(m) => Box::new(m.branch_policy(branch)),
+            Self::Camera(m) => Box::new(m.branch_policy(branch)),
+        }
     }
 }
 

@@ -40,7 +40,8 @@ pub struct Args {
     /// Let this policy drive (e.g. `mode:DIR:timid`, a learned mode) while the --mode expert,
     /// fed the same observations, labels every step with its own action: the data of a DAgger
     /// iteration. `noisy:SD:MODE` (the expert with steering errors of SD radians) gives
-    /// noise-injected demonstrations (DART). Train on it together with the expert's own
+    /// noise-injected demonstrations (DART); `noisy:SD,ACCEL_SD:MODE` also perturbs the
+    /// acceleration by ACCEL_SD m/s². Train on it together with the expert's own
     /// demonstrations.
     #[arg(long, value_name = "POLICY")]
     pub driver: Option<String>,

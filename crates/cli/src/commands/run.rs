@@ -18,7 +18,8 @@ pub struct Args {
     #[arg(long)]
     pub scenario: String,
     /// A mode name (`aggressive`, `timid`, …), `random-mode`, `hand-switch`, `noisy:SD:MODE`
-    /// (the mode's expert with steering errors of SD radians), `il:DIR` (a plain IL network),
+    /// (the mode's expert with steering errors of SD radians; `noisy:SD,ACCEL_SD:MODE` adds
+    /// acceleration errors of ACCEL_SD m/s²), `il:DIR` (a plain IL network),
     /// `mode:DIR:MODE` (one branch of a branched network) or `hreil:RUN` (H-ReIL: a study's
     /// scenario directory, its high-level policy over its learned modes).
     #[arg(long)]
