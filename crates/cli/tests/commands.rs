@@ -272,6 +272,43 @@ fn train_il_reads_camera_demonstrations_by_their_state_columns() {
         "--quiet",
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
+    // The camera network checkpoints every epoch; a resume continues, on the same data only.
+    let camera = |epochs: &str, data: [&str; 2], resume: bool| {
+        let mut args = vec![
+            "train-il".to_string(),
+            "--camera".into(),
+            "--scenario".into(),
+            "cross-traffic-camera".into(),
+            "--out".into(),
+            path("camera"),
+            "--epochs".into(),
+            epochs.into(),
+            "--samples-per-epoch".into(),
+            "500".into(),
+            "--patience".into(),
+            "10".into(),
+            "--quiet".into(),
+        ];
+        for d in data {
+            args.extend(["--data".into(), path(d)]);
+        }
+        if resume {
+            args.push("--resume".into());
+        }
+        let args: Vec<&str> = args.iter().map(String::as_str).collect();
+        nearmiss(&args)
+    };
+    let both = ["aggressive.parquet", "timid.parquet"];
+    let o = camera("1", both, false);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(dir.join("camera/checkpoints/checkpoint.json").exists());
+    let o = camera("2", both, true);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(dir.join("camera/training.csv")).unwrap();
+    assert_eq!(csv.lines().count(), 3, "a header and epochs 1–2:\n{csv}");
+    let o = camera("3", ["timid.parquet", "aggressive.parquet"], true);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("data[0]"), "{}", stderr(&o));
     // The same data for the scenario without cameras: another scenario, refused (exit 2).
     let o = nearmiss(&[
         "train-il",

@@ -2,18 +2,20 @@
 //! model directory (weights + a card that records the cameras), loading with checks, and the
 //! learned policies.
 //!
-//! A camera model directory holds `model.safetensors`, `model.json` and `training.csv`, as a
-//! state-based one does ([`crate::low_level`]); its card also records every camera (kind,
+//! A camera model directory holds `model.safetensors`, `model.json`, `training.csv` and
+//! `checkpoints/` (for `--resume`), as a state-based one does ([`crate::low_level`]); its card also records every camera (kind,
 //! size, field of view, mount, detector), and a model is refused on a scenario whose cameras
 //! differ in any of them.
 
-use crate::low_level::{check_head, mismatch, training_csv, CardHead, DataFile, ModelError};
+use crate::low_level::{
+    check_head, mismatch, provenance, training_csv, CardHead, DataFile, ModelError,
+};
 use burn::prelude::*;
 use nearmiss_camera::{Detector, ImageKind};
 use nearmiss_learn::camera_imitation::{train_camera, CameraDataset, CameraLayers, CameraTrained};
 use nearmiss_learn::camera_network::{image_batch, CameraNetwork, CameraShape, ImageShape};
 use nearmiss_learn::checkpoint::weights_into;
-use nearmiss_learn::{default_device, Heads, Normalizer, Progress, TrainConfig};
+use nearmiss_learn::{default_device, Checkpointing, Heads, Normalizer, Progress, TrainConfig};
 use nearmiss_scenarios::camera_spec::CameraSetup;
 use nearmiss_scenarios::{Observation, Policy, Scenario};
 use nearmiss_sim::Control;
@@ -161,6 +163,7 @@ pub fn train_camera_low_level(
     plain: bool,
     config: &TrainConfig,
     layers: &CameraLayers,
+    resume: bool,
     on_progress: impl FnMut(Progress),
 ) -> Result<CameraTrainSummary, ModelError> {
     let o = out.display().to_string();
@@ -219,7 +222,22 @@ pub fn train_camera_low_level(
         path: o.clone(),
         source,
     })?;
-    let trained = train_camera(ds, &heads, layers, config, &default_device(), on_progress)?;
+    let checkpoints = out.join("checkpoints");
+    let provenance = provenance(scenario, branches, &files);
+    let checkpointing = Checkpointing {
+        dir: Some(&checkpoints),
+        resume,
+        provenance: Some(&provenance),
+    };
+    let trained = train_camera(
+        ds,
+        &heads,
+        layers,
+        config,
+        &default_device(),
+        checkpointing,
+        on_progress,
+    )?;
     let kept = &trained.log[trained
         .best_epoch
         .saturating_sub(1)
@@ -596,6 +614,7 @@ pub(crate) mod tests {
             false,
             &config,
             &layers,
+            false,
             |_| {},
         )
         .unwrap()
@@ -660,6 +679,7 @@ pub(crate) mod tests {
             false,
             &TrainConfig::default(),
             &CameraLayers::default(),
+            false,
             |_| {},
         )
         .unwrap_err()

@@ -120,6 +120,25 @@ pub fn mismatch(path: impl Into<String>, message: impl Into<String>) -> ModelErr
     }
 }
 
+/// What a training run records in its checkpoints and a resume must present again: the
+/// scenario, the number of branches and the data files, in order.
+pub(crate) fn provenance(
+    scenario: &Scenario,
+    branches: usize,
+    files: &[DataFile],
+) -> nearmiss_learn::checkpoint::Provenance {
+    let mut provenance = nearmiss_learn::checkpoint::Provenance::default();
+    provenance.push("scenario", scenario.name());
+    provenance.push("branches", branches.to_string());
+    for (i, f) in files.iter().enumerate() {
+        provenance.push(
+            format!("data[{i}]"),
+            format!("{} demonstrations, fnv1a64 {}", f.mode, f.fnv1a64),
+        );
+    }
+    provenance
+}
+
 /// Trains the branched network (or, with `plain`, the IL baseline) on `ds` — demonstrations
 /// read from `files` (recorded in the card) — and writes the model directory `out`. Reading
 /// demonstration files is the study's job (`nearmiss_study::imitation`), so that the method
@@ -167,16 +186,7 @@ pub fn train_low_level(
         source,
     })?;
     let checkpoints = out.join("checkpoints");
-    // A resume must see the same scenario and data files, in the same order.
-    let mut provenance = nearmiss_learn::checkpoint::Provenance::default();
-    provenance.push("scenario", scenario.name());
-    provenance.push("branches", branches.to_string());
-    for (i, f) in files.iter().enumerate() {
-        provenance.push(
-            format!("data[{i}]"),
-            format!("{} demonstrations, fnv1a64 {}", f.mode, f.fnv1a64),
-        );
-    }
+    let provenance = provenance(scenario, branches, &files);
     let checkpointing = Checkpointing {
         dir: Some(&checkpoints),
         resume,

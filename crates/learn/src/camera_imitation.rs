@@ -5,11 +5,11 @@
 use crate::camera_network::{
     image_batch, CameraNetwork, CameraShape, ConvLayer, ImageShape, DQN_LAYERS,
 };
-use crate::checkpoint;
+use crate::checkpoint::{self, Checkpoint};
 use crate::error::LearnError;
 use crate::imitation::{
-    epoch_order, learning_rate, split, Dataset, EpochLog, Heads, Normalizer, Progress, Split,
-    TrainConfig,
+    epoch_order, fingerprint, learning_rate, split, Checkpointing, Dataset, EpochLog, Heads,
+    Normalizer, Progress, Split, TrainConfig,
 };
 use crate::network::branched_l1_loss;
 use burn::optim::{AdamConfig, GradientsParams};
@@ -177,13 +177,16 @@ fn check(data: &CameraDataset, heads: &Heads) -> Result<(), LearnError> {
 
 /// Trains a camera network with the given heads and layers on `data`. `config`'s
 /// `branch_hidden`, learning rate, batch size, epochs, samples per epoch, patience, validation
-/// and seed apply as in [`crate::train`] (its `trunk_hidden` does not: the encoders take its place).
+/// and seed apply as in [`crate::train`] (its `trunk_hidden` does not: the encoders take its place),
+/// and so do checkpoints: the state after every epoch, and a resume that continues from it (the
+/// Adam moments restart) on the same data, images included.
 pub fn train_camera(
     data: &CameraDataset,
     heads: &Heads,
     layers: &CameraLayers,
     config: &TrainConfig,
     device: &Device,
+    checkpoints: Checkpointing<'_>,
     mut on_progress: impl FnMut(Progress),
 ) -> Result<CameraTrained, LearnError> {
     check(data, heads)?;
@@ -218,15 +221,30 @@ pub fn train_camera(
     }
     let train_device = device.clone().autodiff();
     let mut net = CameraNetwork::new(&shape, config.seed, &train_device);
+    let mut state = Checkpoint::default();
+    let provenance = match checkpoints.dir {
+        Some(_) => {
+            let mut p = checkpoints.provenance.cloned().unwrap_or_default();
+            p.push("training data", fingerprint(&data.state));
+            p.push("images", images_fingerprint(data));
+            p
+        }
+        None => checkpoint::Provenance::default(),
+    };
+    if checkpoints.resume {
+        let dir = checkpoints
+            .dir
+            .ok_or_else(|| LearnError::Data("--resume needs a checkpoint directory".into()))?;
+        state = checkpoint::load(dir, &shape, config, &provenance)?;
+        net = checkpoint::weights_into(net, &state.weights)?;
+    }
     let mut optim = AdamConfig::new().init();
     let ones = Tensor::<2>::ones([1, data.state.outputs], &train_device);
     let per_epoch = config.samples_per_epoch.min(train_rows.len()).max(1);
     let batches = per_epoch.div_ceil(config.batch_size);
-    let mut log = Vec::new();
-    let mut best: Option<(f64, usize, Vec<u8>)> = None;
-    let mut since_best = 0;
     let mut stopped_early = false;
-    for epoch in 1..=config.max_epochs {
+    while state.epoch < config.max_epochs && state.since_best < config.patience {
+        let epoch = state.epoch + 1;
         let start = Instant::now();
         let order = epoch_order(&train_rows, config.seed, epoch, per_epoch);
         let mut loss_sum = 0.0;
@@ -263,7 +281,7 @@ pub fn train_camera(
             .collect();
         let validation_loss = present.iter().sum::<f64>() / present.len().max(1) as f64;
         let seconds = start.elapsed().as_secs_f64();
-        log.push(EpochLog {
+        state.log.push(EpochLog {
             epoch,
             train_loss: loss_sum / batches as f64,
             validation_loss,
@@ -272,26 +290,33 @@ pub fn train_camera(
             samples_per_sec: per_epoch as f64 / seconds,
         });
         on_progress(Progress::Epoch(epoch, validation_loss));
-        if best
-            .as_ref()
-            .is_none_or(|(b, _, _)| validation_loss < b * (1.0 - config.min_improvement))
+        let weights = checkpoint::weights_bytes(&net.valid())?;
+        if state
+            .best_loss
+            .is_none_or(|b| validation_loss < b * (1.0 - config.min_improvement))
         {
-            best = Some((
-                validation_loss,
-                epoch,
-                checkpoint::weights_bytes(&net.valid())?,
-            ));
-            since_best = 0;
+            state.best_loss = Some(validation_loss);
+            state.best_epoch = epoch;
+            state.since_best = 0;
+            state.best_weights = Some(weights.clone());
         } else {
-            since_best += 1;
-            if since_best >= config.patience {
-                stopped_early = true;
-                break;
-            }
+            state.since_best += 1;
+            stopped_early = state.since_best >= config.patience;
+        }
+        state.epoch = epoch;
+        state.weights = weights;
+        if let Some(dir) = checkpoints.dir {
+            checkpoint::save(dir, &state, &shape, config, &provenance)?;
         }
     }
-    let (_, best_epoch, weights) =
-        best.ok_or_else(|| LearnError::Data("no epoch was trained (max_epochs is 0)".into()))?;
+    let (best_epoch, weights) = match state.best_weights {
+        Some(w) => (state.best_epoch, w),
+        None => {
+            return Err(LearnError::Data(
+                "no epoch was trained (max_epochs is 0)".into(),
+            ))
+        }
+    };
     let network = checkpoint::weights_into(CameraNetwork::new(&shape, 0, device), &weights)?;
     Ok(CameraTrained {
         shape,
@@ -299,9 +324,19 @@ pub fn train_camera(
         network,
         weights,
         best_epoch,
-        log,
+        log: state.log,
         stopped_early,
     })
+}
+
+/// The images' fingerprint: the SHA-256 of each camera's pixels.
+fn images_fingerprint(data: &CameraDataset) -> String {
+    let hashes: Vec<String> = data
+        .pixels
+        .iter()
+        .map(|p| format!("sha256 {}", nearmiss_output::sha256(p)))
+        .collect();
+    hashes.join(", ")
 }
 
 /// Mean L1 per branch over the validation rows, in batches of 256.
@@ -448,6 +483,7 @@ mod tests {
             &layers(),
             &config(),
             &crate::default_device(),
+            Checkpointing::default(),
             |_| {},
         )
         .unwrap();
@@ -474,6 +510,7 @@ mod tests {
                 &layers(),
                 &c,
                 &crate::default_device(),
+                Checkpointing::default(),
                 |_| {},
             )
             .unwrap()
@@ -528,6 +565,7 @@ mod tests {
                     &CameraLayers::default(),
                     &c,
                     &crate::default_device(),
+                    Checkpointing::default(),
                     |_| {},
                 )
                 .unwrap()
@@ -535,6 +573,59 @@ mod tests {
             })
         };
         assert_eq!(weights(1), weights(2));
+    }
+
+    #[test]
+    fn resume_continues_from_the_checkpoint_and_refuses_other_images() {
+        let dir =
+            std::env::temp_dir().join(format!("nearmiss-camera-resume-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let data = synthetic(40);
+        let two = TrainConfig {
+            max_epochs: 2,
+            patience: 100,
+            ..config()
+        };
+        let fit = |data: &CameraDataset, c: &TrainConfig, layers: &CameraLayers, resume: bool| {
+            let checkpoints = Checkpointing {
+                dir: Some(&dir),
+                resume,
+                provenance: None,
+            };
+            train_camera(
+                data,
+                &heads(),
+                layers,
+                c,
+                &crate::default_device(),
+                checkpoints,
+                |_| {},
+            )
+        };
+        let first = fit(&data, &two, &layers(), false).unwrap();
+        // Nothing left to train: the same network back.
+        let again = fit(&data, &two, &layers(), true).unwrap();
+        assert_eq!(again.weights, first.weights);
+        assert_eq!(again.log, first.log);
+        let four = TrainConfig {
+            max_epochs: 4,
+            ..two
+        };
+        let resumed = fit(&data, &four, &layers(), true).unwrap();
+        assert_eq!(resumed.log.len(), 4, "epochs 1–2 restored, 3–4 trained");
+        assert_eq!(resumed.log[..2], first.log[..]);
+        // One pixel changed: the same samples, other images.
+        let mut other = data.clone();
+        other.pixels[0][7] ^= 1;
+        let e = fit(&other, &four, &layers(), true).unwrap_err();
+        assert!(matches!(e, LearnError::ResumeMismatch { .. }), "{e}");
+        assert!(e.to_string().contains("images: was sha256"), "{e}");
+        // Another network.
+        let mut wider = layers();
+        wider.image_features = 48;
+        let e = fit(&data, &four, &wider, true).unwrap_err();
+        assert!(e.to_string().contains("made for network"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
@@ -547,6 +638,7 @@ mod tests {
             &layers(),
             &config(),
             &crate::default_device(),
+            Checkpointing::default(),
             |_| {},
         )
         .unwrap_err();

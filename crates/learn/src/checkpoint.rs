@@ -2,7 +2,6 @@
 
 use crate::error::LearnError;
 use crate::imitation::{EpochLog, TrainConfig};
-use crate::network::NetworkShape;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
 use serde::{Deserialize, Serialize};
 use std::path::Path;
@@ -83,7 +82,8 @@ struct CheckpointMeta {
     best_epoch: usize,
     since_best: usize,
     log: Vec<EpochLog>,
-    shape: NetworkShape,
+    /// The network's shape (a state or a camera network's), as JSON.
+    shape: serde_json::Value,
     config: TrainConfig,
     provenance: Provenance,
     weights: Named,
@@ -199,7 +199,7 @@ fn read(path: &Path) -> Result<Vec<u8>, LearnError> {
 pub fn save(
     dir: &Path,
     c: &Checkpoint,
-    shape: &NetworkShape,
+    shape: &impl Serialize,
     config: &TrainConfig,
     provenance: &Provenance,
 ) -> Result<(), LearnError> {
@@ -230,7 +230,7 @@ pub fn save(
         best_epoch: c.best_epoch,
         since_best: c.since_best,
         log: c.log.clone(),
-        shape: shape.clone(),
+        shape: serde_json::to_value(shape).expect("serialisable"),
         config: config.clone(),
         provenance: provenance.clone(),
         weights,
@@ -260,7 +260,7 @@ pub fn save(
 /// the hashes its metadata names.
 pub fn load(
     dir: &Path,
-    shape: &NetworkShape,
+    shape: &impl Serialize,
     config: &TrainConfig,
     provenance: &Provenance,
 ) -> Result<Checkpoint, LearnError> {
@@ -281,13 +281,11 @@ pub fn load(
     }
     let meta: CheckpointMeta = serde_json::from_slice(&bytes)
         .map_err(|e| mismatch(&p, format!("not a checkpoint: {e}")))?;
-    if &meta.shape != shape {
+    let shape = serde_json::to_value(shape).expect("serialisable");
+    if meta.shape != shape {
         return Err(mismatch(
             &p,
-            format!(
-                "made for network {:?}, this run builds {:?}",
-                meta.shape, shape
-            ),
+            format!("made for network {}, this run builds {shape}", meta.shape),
         ));
     }
     let same_run = TrainConfig {

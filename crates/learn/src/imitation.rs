@@ -316,7 +316,7 @@ pub struct Checkpointing<'a> {
 
 /// The training samples' fingerprint: their number and the SHA-256 of every input, output,
 /// branch and group, in order (other or reordered data files give another).
-fn fingerprint(data: &Dataset) -> String {
+pub(crate) fn fingerprint(data: &Dataset) -> String {
     let mut bytes = Vec::with_capacity((data.x.len() + data.y.len()) * 4 + data.len() * 9);
     bytes.extend(data.x.iter().flat_map(|v| v.to_le_bytes()));
     bytes.extend(data.y.iter().flat_map(|v| v.to_le_bytes()));

@@ -208,6 +208,7 @@ impl ImitationError {
 
 /// Trains the camera network (or, with `plain`, its IL baseline) on demonstration files of a
 /// scenario with cameras and writes the model directory `out`.
+#[allow(clippy::too_many_arguments)]
 pub fn train_camera_low_level(
     scenario: &Scenario,
     data: &[PathBuf],
@@ -215,6 +216,7 @@ pub fn train_camera_low_level(
     plain: bool,
     config: &TrainConfig,
     layers: &CameraLayers,
+    resume: bool,
     on_progress: impl FnMut(Progress),
 ) -> Result<CameraTrainSummary, ImitationError> {
     if data.is_empty() {
@@ -233,6 +235,7 @@ pub fn train_camera_low_level(
         plain,
         config,
         layers,
+        resume,
         on_progress,
     )?)
 }

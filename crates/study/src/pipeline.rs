@@ -390,9 +390,17 @@ impl ScenarioRun<'_> {
                 }
             };
             if is_camera(&s) {
-                // (Camera training has no checkpoints yet: a resumed study retrains it.)
                 let layers = CameraLayers::default();
-                train_camera_low_level(&s, files, dir, plain, &training, &layers, on_progress)?;
+                train_camera_low_level(
+                    &s,
+                    files,
+                    dir,
+                    plain,
+                    &training,
+                    &layers,
+                    resume,
+                    on_progress,
+                )?;
             } else {
                 train_low_level(&s, files, dir, plain, &training, resume, on_progress)?;
             }
@@ -661,6 +669,7 @@ impl ScenarioRun<'_> {
                             false,
                             &cfg,
                             &layers,
+                            false,
                             |_| {},
                         )?;
                     } else {

@@ -28,7 +28,7 @@ pub struct Args {
     plain: bool,
     /// Train the camera network (a convolutional encoder per camera and a dense encoder of the
     /// state, as in the paper's CARLA experiments) instead of the state network; the scenario
-    /// must have cameras (e.g. cross-traffic-camera). No checkpoints yet: --resume is refused.
+    /// must have cameras (e.g. cross-traffic-camera).
     #[arg(long)]
     camera: bool,
     /// Upper bound on epochs (early stopping may end sooner; at most 100,000).
@@ -112,9 +112,6 @@ pub fn run(args: Args) -> Result<()> {
     );
     let start = std::time::Instant::now();
     if args.camera {
-        if args.resume {
-            user_bail!("--camera trains without checkpoints for now: drop --resume");
-        }
         let progress = |p: Progress| match p {
             Progress::Batch(_, done, of, loss) => {
                 bar.set_message(format!("batch {done}/{of} · loss {loss:.4}"))
@@ -131,6 +128,7 @@ pub fn run(args: Args) -> Result<()> {
             args.plain,
             &config,
             &CameraLayers::default(),
+            args.resume,
             progress,
         );
         bar.finish_and_clear();
