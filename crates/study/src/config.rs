@@ -261,7 +261,8 @@ impl StudyConfig {
     /// networks (docs/camera.md) and the high level on their features, on the camera variants
     /// of the five scenarios. A camera step costs about 400 µs (Merge's three RGB views
     /// 2.5 ms) where a state step costs 0.3 µs, so PPO and evaluation are smaller than the
-    /// state presets': 300 evaluation episodes per method, 20,000 high-level steps of PPO.
+    /// state presets': 300 evaluation episodes per method, 100,000 high-level steps of PPO
+    /// (the quick preset's 200,000 at four times its learning rate).
     pub fn camera(seed: u64) -> Self {
         let mut c = Self::quick(seed);
         c.preset = "camera".into();
@@ -281,7 +282,10 @@ impl StudyConfig {
             samples_per_epoch: 40_000,
             ..TrainConfig::default()
         };
-        c.high_level.ppo.total_timesteps = 20_000;
+        // 20,000 steps at the default rate (9 updates) left the policy at chance in Cross
+        // Traffic (entropy 0.692 of ln 2 = 0.693; docs/camera.md).
+        c.high_level.ppo.total_timesteps = 100_000;
+        c.high_level.ppo.learning_rate = 1e-3;
         c.high_level_timesteps.clear();
         c.high_level_restarts = 1;
         c.coil_restarts.clear();
