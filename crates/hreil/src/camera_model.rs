@@ -8,7 +8,7 @@
 //! differ in any of them.
 
 use crate::low_level::{
-    check_head, mismatch, provenance, training_csv, CardHead, DataFile, ModelError,
+    check_head, mismatch, model_dir, training_csv, CardHead, DataFile, ModelError,
 };
 use burn::prelude::*;
 use nearmiss_camera::{Detector, ImageKind};
@@ -218,12 +218,7 @@ pub fn train_camera_low_level(
         low: vec![b.steering.lo as f32, b.acceleration.lo as f32],
         high: vec![b.steering.hi as f32, b.acceleration.hi as f32],
     };
-    std::fs::create_dir_all(out).map_err(|source| ModelError::Io {
-        path: o.clone(),
-        source,
-    })?;
-    let checkpoints = out.join("checkpoints");
-    let provenance = provenance(scenario, branches, &files);
+    let (checkpoints, provenance) = model_dir(out, scenario, branches, &files)?;
     let checkpointing = Checkpointing {
         dir: Some(&checkpoints),
         resume,

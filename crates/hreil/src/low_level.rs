@@ -13,7 +13,7 @@ use nearmiss_learn::{
 use nearmiss_scenarios::{Observation, Policy, Scenario};
 use nearmiss_sim::Control;
 use serde::{Deserialize, Serialize};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
 const FORMAT: &str = "nearmiss-low-level-1";
@@ -120,13 +120,19 @@ pub fn mismatch(path: impl Into<String>, message: impl Into<String>) -> ModelErr
     }
 }
 
-/// What a training run records in its checkpoints and a resume must present again: the
-/// scenario, the number of branches and the data files, in order.
-pub(crate) fn provenance(
+/// Creates the model directory `out` and returns where its checkpoints go, with what they
+/// record and a resume must present again: the scenario, the number of branches and the data
+/// files, in order.
+pub(crate) fn model_dir(
+    out: &Path,
     scenario: &Scenario,
     branches: usize,
     files: &[DataFile],
-) -> nearmiss_learn::checkpoint::Provenance {
+) -> Result<(PathBuf, nearmiss_learn::checkpoint::Provenance), ModelError> {
+    std::fs::create_dir_all(out).map_err(|source| ModelError::Io {
+        path: out.display().to_string(),
+        source,
+    })?;
     let mut provenance = nearmiss_learn::checkpoint::Provenance::default();
     provenance.push("scenario", scenario.name());
     provenance.push("branches", branches.to_string());
@@ -136,7 +142,7 @@ pub(crate) fn provenance(
             format!("{} demonstrations, fnv1a64 {}", f.mode, f.fnv1a64),
         );
     }
-    provenance
+    Ok((out.join("checkpoints"), provenance))
 }
 
 /// Trains the branched network (or, with `plain`, the IL baseline) on `ds` — demonstrations
@@ -181,12 +187,7 @@ pub fn train_low_level(
         low: vec![b.steering.lo as f32, b.acceleration.lo as f32],
         high: vec![b.steering.hi as f32, b.acceleration.hi as f32],
     };
-    std::fs::create_dir_all(out).map_err(|source| ModelError::Io {
-        path: out.display().to_string(),
-        source,
-    })?;
-    let checkpoints = out.join("checkpoints");
-    let provenance = provenance(scenario, branches, &files);
+    let (checkpoints, provenance) = model_dir(out, scenario, branches, &files)?;
     let checkpointing = Checkpointing {
         dir: Some(&checkpoints),
         resume,

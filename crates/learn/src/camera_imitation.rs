@@ -291,20 +291,9 @@ pub fn train_camera(
         });
         on_progress(Progress::Epoch(epoch, validation_loss));
         let weights = checkpoint::weights_bytes(&net.valid())?;
-        if state
-            .best_loss
-            .is_none_or(|b| validation_loss < b * (1.0 - config.min_improvement))
-        {
-            state.best_loss = Some(validation_loss);
-            state.best_epoch = epoch;
-            state.since_best = 0;
-            state.best_weights = Some(weights.clone());
-        } else {
-            state.since_best += 1;
+        if !state.record_epoch(epoch, validation_loss, weights, config.min_improvement) {
             stopped_early = state.since_best >= config.patience;
         }
-        state.epoch = epoch;
-        state.weights = weights;
         if let Some(dir) = checkpoints.dir {
             checkpoint::save(dir, &state, &shape, config, &provenance)?;
         }

@@ -25,6 +25,34 @@ pub struct Checkpoint {
     pub best_weights: Option<Vec<u8>>,
 }
 
+impl Checkpoint {
+    /// Records a finished epoch: its weights become the latest, and also the best when its
+    /// validation loss is below the best so far by more than the fraction `min_improvement`.
+    /// Returns whether they became the best.
+    pub fn record_epoch(
+        &mut self,
+        epoch: usize,
+        validation_loss: f64,
+        weights: Vec<u8>,
+        min_improvement: f64,
+    ) -> bool {
+        let improved = self
+            .best_loss
+            .is_none_or(|b| validation_loss < b * (1.0 - min_improvement));
+        if improved {
+            self.best_loss = Some(validation_loss);
+            self.best_epoch = epoch;
+            self.since_best = 0;
+            self.best_weights = Some(weights.clone());
+        } else {
+            self.since_best += 1;
+        }
+        self.epoch = epoch;
+        self.weights = weights;
+        improved
+    }
+}
+
 /// A run's provenance: what it trains on, as named fingerprints (e.g. `training data` → `12000 samples, sha256
 /// …`, `data[0]` → a file and its hash). A checkpoint records them and a resume must present the
 /// same, so that a run never continues on other data or another model.

@@ -511,20 +511,9 @@ pub fn train(
         });
         on_progress(Progress::Epoch(epoch, validation_loss));
         let weights = checkpoint::weights_bytes(&net)?;
-        if state
-            .best_loss
-            .is_none_or(|b| validation_loss < b * (1.0 - config.min_improvement))
-        {
-            state.best_loss = Some(validation_loss);
-            state.best_epoch = epoch;
-            state.since_best = 0;
-            state.best_weights = Some(weights.clone());
-            best = Some((fast, weights.clone()));
-        } else {
-            state.since_best += 1;
+        if state.record_epoch(epoch, validation_loss, weights, config.min_improvement) {
+            best = Some((fast, state.weights.clone()));
         }
-        state.epoch = epoch;
-        state.weights = weights;
         if let Some(dir) = checkpoint_dir {
             checkpoint::save(dir, &state, &shape, config, &provenance)?;
         }
