@@ -10,7 +10,9 @@ critic, learning rate 2.5e-4, γ 0.99, λ 0.95, clip 0.2, entropy 0.01 — on on
 its 16 environments in a DummyVecEnv (one process, as train-high-level's are in one). Then ``nearmiss
 bench ppo --json`` trains the high-level policy on Halting Car (over the experts, and over learned modes if
 ``--low-level DIR`` is given). Both count high-level environment steps per second of training
-wall time (rollouts and learning). SB3 on CartPole-v1 with its default hyper-parameters is
+wall time (rollouts and learning). The two are measured in turn, ``--rounds`` times (nearmiss's
+side is itself the median of five trainings), and the ratio reported is the median of the
+rounds' ratios. SB3 on CartPole-v1 with its default hyper-parameters is
 shown beside it, labelled, as the reference the README used to quote.
 """
 
@@ -19,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import statistics
 import subprocess
 import sys
 import time
@@ -91,18 +94,38 @@ def main() -> None:
     ap.add_argument("--timesteps", type=int, default=40_000, help="SB3 training steps")
     ap.add_argument("--low-level", help="a train-il model directory for the learned-modes run")
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=3,
+        help="rounds of (SB3, nearmiss) in turn; the ratio is the median of the rounds' ratios",
+    )
     args = ap.parse_args()
     binary = os.environ.get("NEARMISS_BIN", "target/release/nearmiss")
-    sb3 = sb3_same_env(args.timesteps)
+    # In turns, so that a drift of the machine's speed meets both sides alike.
+    sb3_each, ours_each = [], []
+    for _ in range(max(1, args.rounds)):
+        sb3_each.append(sb3_same_env(args.timesteps))
+        ours_each.append(nearmiss_ppo(binary, None))
+    sb3 = statistics.median(sb3_each)
+    ratio = statistics.median(o["steps_per_sec"] / s for o, s in zip(ours_each, sb3_each))
     cartpole = sb3_cartpole(args.timesteps)
-    runs = {"experts": nearmiss_ppo(binary, None)}
+    median_run = dict(ours_each[0], steps_per_sec=statistics.median(o["steps_per_sec"] for o in ours_each))
+    runs = {"experts": median_run}
     if args.low_level:
         runs["learned"] = nearmiss_ppo(binary, args.low_level)
     result = {
+        "rounds": len(sb3_each),
+        "sb3_ppo_same_env_steps_per_sec_each": [round(v) for v in sb3_each],
+        "nearmiss_experts_steps_per_sec_each": [o["steps_per_sec"] for o in ours_each],
+        "ratio_vs_sb3_same_env_each": [o["steps_per_sec"] / s for o, s in zip(ours_each, sb3_each)],
         "sb3_ppo_same_env_steps_per_sec": round(sb3),
         "sb3_ppo_cartpole_defaults_steps_per_sec": round(cartpole),
         "nearmiss": {
-            k: {"steps_per_sec": v["steps_per_sec"], "ratio_vs_sb3_same_env": v["steps_per_sec"] / sb3}
+            k: {
+                "steps_per_sec": v["steps_per_sec"],
+                "ratio_vs_sb3_same_env": ratio if k == "experts" else v["steps_per_sec"] / sb3,
+            }
             for k, v in runs.items()
         },
     }
@@ -111,6 +134,13 @@ def main() -> None:
         return
     print(f"stable-baselines3 PPO, HaltingCar-HighLevel-v0, train-high-level's settings: {sb3:10.0f} steps/s")
     print(f"  (stable-baselines3 PPO, CartPole-v1, its defaults:              {cartpole:10.0f} steps/s)")
+    print(
+        "  per round: "
+        + ", ".join(
+            f"SB3 {s:.0f} / nearmiss {o['steps_per_sec']:.0f} = {o['steps_per_sec'] / s:.1f}×"
+            for s, o in zip(sb3_each, ours_each)
+        )
+    )
     for k, v in result["nearmiss"].items():
         print(
             f"nearmiss train-high-level, Halting Car, over the {k:8}:                 {v['steps_per_sec']:10.0f} "

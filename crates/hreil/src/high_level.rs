@@ -13,6 +13,7 @@
 
 use crate::low_level::{LowLevelModel, ModelError};
 use nearmiss_learn::ppo::{DiscreteVecEnv, Transition};
+use nearmiss_parallel::SpinJoin;
 use nearmiss_scenarios::autoreset::{AutoReset, Episodic, Slot};
 use nearmiss_scenarios::rng::{episode_rng, Process, Rng};
 use nearmiss_scenarios::{Env, EnvError, Observation, Policy, Scenario, SettingChoice};
@@ -386,16 +387,7 @@ impl<E: LowLevelEnv, M: Mode<E>> HighLevelVecEnv<E, M> {
 
     /// Steps copy `i` with mode `modes[i]`; finished copies reset themselves.
     pub fn step(&mut self, modes: &[usize]) -> Result<&[f32], HighLevelError> {
-        if modes.len() != self.len() {
-            return Err(HighLevelError::ActionCount {
-                given: modes.len(),
-                envs: self.len(),
-            });
-        }
-        let count = self.mode_count();
-        if let Some(&mode) = modes.iter().find(|&&m| m >= count) {
-            return Err(HighLevelError::BadMode { mode, count });
-        }
+        self.check_modes(modes)?;
         let keep = |e: &HighLevelEnv<E, M>, _: &HighLevelStep, k: &mut Vec<f32>| {
             k.clear();
             k.extend_from_slice(e.low_level().values());
@@ -409,6 +401,41 @@ impl<E: LowLevelEnv, M: Mode<E>> HighLevelVecEnv<E, M> {
             self.copies.step(modes, rows, keep, write_values)?;
         }
         Ok(&self.obs)
+    }
+
+    /// [`HighLevelVecEnv::step`] with the copies in two halves, the second on `join`'s
+    /// helper thread: for a few copies stepped thousands of times a second (PPO's rollouts),
+    /// where a thread pool's wake-ups cost as much as the step. The same results.
+    pub fn step_split(
+        &mut self,
+        modes: &[usize],
+        join: &mut SpinJoin,
+    ) -> Result<&[f32], HighLevelError> {
+        self.check_modes(modes)?;
+        let keep = |e: &HighLevelEnv<E, M>, _: &HighLevelStep, k: &mut Vec<f32>| {
+            k.clear();
+            k.extend_from_slice(e.low_level().values());
+        };
+        let dim = self.obs_dim.max(1);
+        let (first, second) = self.obs.split_at_mut(self.copies.split_point() * dim);
+        let rows = (first.chunks_mut(dim), second.chunks_mut(dim));
+        self.copies
+            .step_split(modes, rows, keep, write_values, join)?;
+        Ok(&self.obs)
+    }
+
+    fn check_modes(&self, modes: &[usize]) -> Result<(), HighLevelError> {
+        if modes.len() != self.len() {
+            return Err(HighLevelError::ActionCount {
+                given: modes.len(),
+                envs: self.len(),
+            });
+        }
+        let count = self.mode_count();
+        if let Some(&mode) = modes.iter().find(|&&m| m >= count) {
+            return Err(HighLevelError::BadMode { mode, count });
+        }
+        Ok(())
     }
 
     /// Observations, copy-major: `len() × observation_dim()`.
@@ -481,8 +508,13 @@ impl<E: LowLevelEnv, M: Mode<E>> DiscreteVecEnv for HighLevelVecEnv<E, M> {
     fn next_episode(&self) -> u64 {
         self.copies.next_episode()
     }
-    fn step(&mut self, actions: &[usize], out: &mut [Transition]) -> Result<&[f32], Self::Error> {
-        HighLevelVecEnv::step(self, actions)?;
+    fn step(
+        &mut self,
+        actions: &[usize],
+        out: &mut [Transition],
+        join: &mut SpinJoin,
+    ) -> Result<&[f32], Self::Error> {
+        self.step_split(actions, join)?;
         for (t, s) in out.iter_mut().zip(self.copies.slots()) {
             let o = s.outcome.expect("stepped");
             *t = Transition {

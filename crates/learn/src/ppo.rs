@@ -30,6 +30,8 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
 
+pub use nearmiss_parallel::SpinJoin;
+
 /// One environment's step as the trainer sees it.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct Transition {
@@ -58,8 +60,14 @@ pub trait DiscreteVecEnv {
     /// The lowest episode number no environment has started yet (where a resumed run goes on).
     fn next_episode(&self) -> u64;
     /// Steps environment `i` with `actions[i]`, writing its transition into `out[i]`; finished
-    /// environments reset themselves. Returns the new observations.
-    fn step(&mut self, actions: &[usize], out: &mut [Transition]) -> Result<&[f32], Self::Error>;
+    /// environments reset themselves. Returns the new observations. `join` may run part of
+    /// the work on its helper thread; the results must not depend on whether it has one.
+    fn step(
+        &mut self,
+        actions: &[usize],
+        out: &mut [Transition],
+        join: &mut SpinJoin,
+    ) -> Result<&[f32], Self::Error>;
     /// If environment `i`'s last step ended an episode, its final observation.
     fn final_observation(&self, i: usize) -> Option<&[f32]>;
 }
@@ -625,6 +633,9 @@ pub fn train<E: DiscreteVecEnv>(
         value: config.vf_coef as f32,
     };
     let mut workspaces: [Workspace; 2] = Default::default();
+    // One helper thread for the whole run, awake between the rollout's steps and the
+    // minibatches (rayon's wake-ups cost as much as a 16-environment step).
+    let mut join = SpinJoin::with_pool_threads();
     let mut grad = Vec::new();
     // Action sampling: its own stream per update (the initialisation drew from stream 0 of
     // the same seed), so a resumed update samples as an uninterrupted one would.
@@ -648,7 +659,7 @@ pub fn train<E: DiscreteVecEnv>(
     let mut next_obs = env.reset(config.seed, first_episode).to_vec();
     let mut next_done = vec![false; n];
     let mut row = vec![0f32; d];
-    let (mut step_logits, mut step_values) = (Vec::new(), Vec::new());
+    let mut step_out = StepOutputs::default();
 
     for update in first_update..=num_updates {
         let start = Instant::now();
@@ -665,26 +676,20 @@ pub fn train<E: DiscreteVecEnv>(
             let rows = &mut obs_buf[t * n * d..(t + 1) * n * d];
             rows.copy_from_slice(&next_obs);
             rows.chunks_exact_mut(d).for_each(|r| normalizer.apply(r));
-            // The whole step's observations through both networks at once.
-            net.evaluate(
-                rows,
-                n,
-                &mut workspaces[0],
-                &mut step_logits,
-                &mut step_values,
-            );
+            // The step's observations through both networks, in two halves at once.
+            step_out.evaluate(&net, rows, n, &mut workspaces, &mut join);
             for i in 0..n {
                 let k = t * n + i;
-                let p = softmax(&step_logits[i * na..(i + 1) * na]);
+                let p = softmax(&step_out.logits[i * na..(i + 1) * na]);
                 let a = sample_index(&p, rng.random::<f64>());
-                values[k] = step_values[i];
+                values[k] = step_out.values[i];
                 actions[k] = a;
                 logprobs[k] = p[a].max(1e-30).ln();
                 dones[k] = next_done[i];
                 step_actions[i] = a;
             }
             let obs = env
-                .step(&step_actions, &mut trans)
+                .step(&step_actions, &mut trans, &mut join)
                 .map_err(|e| LearnError::Data(format!("environment step failed: {e}")))?;
             next_obs.copy_from_slice(obs);
             global_step += n as u64;
@@ -721,8 +726,8 @@ pub fn train<E: DiscreteVecEnv>(
             &last_rows,
             n,
             &mut workspaces[0],
-            &mut step_logits,
-            &mut step_values,
+            &mut step_out.logits,
+            &mut step_out.values,
         );
         let mut advantages = vec![0f64; batch];
         let mut last = vec![0f64; n];
@@ -730,7 +735,7 @@ pub fn train<E: DiscreteVecEnv>(
             for i in 0..n {
                 let k = t * n + i;
                 let (next_nonterminal, next_value) = if t + 1 == steps {
-                    let nv = step_values[i] as f64;
+                    let nv = step_out.values[i] as f64;
                     (if next_done[i] { 0.0 } else { 1.0 }, nv)
                 } else {
                     let k1 = (t + 1) * n + i;
@@ -795,7 +800,8 @@ pub fn train<E: DiscreteVecEnv>(
                     returns: &b_ret,
                     old_values: &b_old_v,
                 };
-                let terms = net.gradient(&batch, &coefficients, &mut workspaces, &mut grad);
+                let terms =
+                    net.gradient(&batch, &coefficients, &mut workspaces, &mut grad, &mut join);
                 if !terms.total.is_finite() {
                     return Err(LearnError::Diverged { epoch: update });
                 }
@@ -873,6 +879,44 @@ pub fn train<E: DiscreteVecEnv>(
     })
 }
 
+/// The policy's outputs on one rollout step's observations, computed in two halves.
+#[derive(Default)]
+struct StepOutputs {
+    /// Each half's logits and values.
+    halves: [(Vec<f32>, Vec<f32>); 2],
+    /// All rows' logits (`n × actions`) and values (`n`).
+    logits: Vec<f32>,
+    values: Vec<f32>,
+}
+
+impl StepOutputs {
+    /// [`ActorCritic::evaluate`] on rows `0..⌈n/2⌉` and the rest, the second half on `join`'s
+    /// helper. The halves are the same whatever the thread count, and so are the results.
+    fn evaluate(
+        &mut self,
+        net: &ActorCritic,
+        x: &[f32],
+        n: usize,
+        workspaces: &mut [Workspace; 2],
+        join: &mut SpinJoin,
+    ) {
+        let mid = n.div_ceil(2);
+        let (x0, x1) = x.split_at(mid * net.inputs());
+        let [w0, w1] = workspaces;
+        let [h0, h1] = &mut self.halves;
+        join.join(
+            || net.evaluate(x0, mid, w0, &mut h0.0, &mut h0.1),
+            || net.evaluate(x1, n - mid, w1, &mut h1.0, &mut h1.1),
+        );
+        self.logits.clear();
+        self.values.clear();
+        for (l, v) in &self.halves {
+            self.logits.extend_from_slice(l);
+            self.values.extend_from_slice(v);
+        }
+    }
+}
+
 fn shuffle(v: &mut [usize], rng: &mut ChaCha8Rng) {
     for i in (1..v.len()).rev() {
         let j = rng.random_range(0..=i);
@@ -936,7 +980,12 @@ mod tests {
             self.draw();
             &self.obs
         }
-        fn step(&mut self, a: &[usize], out: &mut [Transition]) -> Result<&[f32], Never> {
+        fn step(
+            &mut self,
+            a: &[usize],
+            out: &mut [Transition],
+            _: &mut SpinJoin,
+        ) -> Result<&[f32], Never> {
             // Every step ends every episode; the copies start the next ones.
             self.episodes += self.n as u64;
             for i in 0..self.n {

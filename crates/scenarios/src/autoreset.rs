@@ -12,6 +12,7 @@
 //! into its row, and what to keep of an episode that ends (its final observation, its final
 //! info) before the copy resets. Nothing is allocated per step.
 
+use nearmiss_parallel::SpinJoin;
 use rayon::prelude::*;
 
 /// An environment that plays numbered episodes of a master seed.
@@ -165,6 +166,56 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
         self.first_error()
     }
 
+    /// [`AutoReset::step`] as two halves — copies `0..mid` on the calling thread, `mid..N` on
+    /// `join`'s helper, with `mid = ⌈N/2⌉` — for steps too short for a thread pool's wake-ups
+    /// (PPO's 16 high-level copies). The same results as the other two, at any thread count.
+    /// `rows` is split the same way: `(rows of 0..mid, rows of mid..N)`.
+    pub fn step_split<R: Send>(
+        &mut self,
+        actions: &[E::Action],
+        rows: (
+            impl ExactSizeIterator<Item = R>,
+            impl ExactSizeIterator<Item = R> + Send,
+        ),
+        keep: impl Fn(&E, &E::Outcome, &mut K) + Sync,
+        write: impl Fn(&Slot<E, K>, R) + Sync,
+        join: &mut SpinJoin,
+    ) -> Result<(), E::Error>
+    where
+        E: Send,
+        K: Send,
+    {
+        let (seed, n) = self.checked(actions.len(), rows.0.len() + rows.1.len());
+        let mid = self.split_point();
+        assert_eq!(
+            rows.0.len(),
+            mid,
+            "the first rows are those of copies 0..mid"
+        );
+        let (first, second) = self.slots.split_at_mut(mid);
+        let (first_actions, second_actions) = actions.split_at(mid);
+        let (first_rows, second_rows) = rows;
+        let (keep, write) = (&keep, &write);
+        join.join(
+            || {
+                for ((s, a), row) in first.iter_mut().zip(first_actions).zip(first_rows) {
+                    s.advance(*a, seed, n, keep, write, row);
+                }
+            },
+            || {
+                for ((s, a), row) in second.iter_mut().zip(second_actions).zip(second_rows) {
+                    s.advance(*a, seed, n, keep, write, row);
+                }
+            },
+        );
+        self.first_error()
+    }
+
+    /// Where [`AutoReset::step_split`] divides the copies: `⌈N/2⌉`.
+    pub fn split_point(&self) -> usize {
+        self.slots.len().div_ceil(2)
+    }
+
     /// The master seed and the number of copies, after checking one action and one row per
     /// copy.
     fn checked(&self, actions: usize, rows: usize) -> (u64, u64) {
@@ -307,6 +358,28 @@ mod tests {
             trace.extend_from_slice(&obs);
         }
         assert_eq!(trace[..], run(2).0[5..]);
+    }
+
+    #[test]
+    fn split_steps_are_the_parallel_ones_with_or_without_a_helper() {
+        for threads in [1, 2] {
+            let mut join = SpinJoin::new(threads);
+            let mut v: AutoReset<Counter, u64> = AutoReset::new((0..5).map(|_| Counter::default()));
+            let mut obs = vec![[0u64; 2]; 5];
+            let write =
+                |s: &Slot<Counter, u64>, row: &mut [u64; 2]| *row = [s.env.episode, s.env.t];
+            v.reset(2, 10, obs.par_iter_mut(), write);
+            let mid = v.split_point();
+            let mut trace = vec![];
+            for _ in 0..12 {
+                let (a, b) = obs.split_at_mut(mid);
+                let rows = (a.iter_mut(), b.iter_mut());
+                v.step_split(&[1; 5], rows, |e, _, k| *k = e.episode, write, &mut join)
+                    .unwrap();
+                trace.extend_from_slice(&obs);
+            }
+            assert_eq!(trace[..], run(2).0[5..], "{threads} threads");
+        }
     }
 
     #[test]

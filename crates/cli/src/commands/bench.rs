@@ -97,6 +97,10 @@ pub struct PpoArgs {
     /// High-level steps to train for.
     #[arg(long, default_value_t = 200_000, value_parser = crate::bounds::timesteps)]
     timesteps: u64,
+    /// Train this many times (the same work each time) and report the median: one training
+    /// takes about a second, and a machine's speed drifts more than that.
+    #[arg(long, default_value_t = 5, value_parser = clap::value_parser!(u32).range(1..=100))]
+    repeats: u32,
     /// Print one JSON object instead of a table.
     #[arg(long)]
     json: bool,
@@ -329,20 +333,30 @@ fn ppo(args: PpoArgs) -> Result<()> {
     let mut config = HighLevelConfig::default();
     config.ppo.total_timesteps = args.timesteps.max(2048);
     let dir = std::env::temp_dir().join(format!("nearmiss-bench-ppo-{}", std::process::id()));
-    let start = Instant::now();
-    let mut updates = Vec::new();
-    let result = train_high_level(
-        &scenario,
-        args.low_level.as_deref(),
-        &dir,
-        &config,
-        false,
-        |u| updates.push(u.steps_per_second),
-    );
-    let seconds = start.elapsed().as_secs_f64();
-    let _ = std::fs::remove_dir_all(&dir);
-    let model = result?;
-    let rate = model.timesteps as f64 / seconds;
+    let (mut rates, mut seconds_each) = (Vec::new(), Vec::new());
+    let mut trained = None;
+    for _ in 0..args.repeats {
+        let start = Instant::now();
+        let result = train_high_level(
+            &scenario,
+            args.low_level.as_deref(),
+            &dir,
+            &config,
+            false,
+            |_| {},
+        );
+        let seconds = start.elapsed().as_secs_f64();
+        let _ = std::fs::remove_dir_all(&dir);
+        let model = result?;
+        rates.push(model.timesteps as f64 / seconds);
+        seconds_each.push(seconds);
+        trained = Some(model);
+    }
+    let model = trained.expect("at least one repeat");
+    let mut sorted = rates.clone();
+    sorted.sort_by(f64::total_cmp);
+    let rate = sorted[sorted.len() / 2];
+    let seconds = seconds_each.iter().sum::<f64>();
     if args.json {
         let out = json!({
             "benchmark": "ppo",
@@ -352,8 +366,10 @@ fn ppo(args: PpoArgs) -> Result<()> {
             "num_envs": config.num_envs,
             "decision_steps": model.decision_steps,
             "threads": rayon::current_num_threads(),
+            "repeats": args.repeats,
             "seconds": seconds,
             "steps_per_sec": rate.round(),
+            "steps_per_sec_each": rates.iter().map(|r| r.round()).collect::<Vec<_>>(),
         });
         println!("{}", serde_json::to_string_pretty(&out)?);
     } else {
@@ -369,8 +385,13 @@ fn ppo(args: PpoArgs) -> Result<()> {
             model.decision_steps,
             config.num_envs
         );
-        println!("  wall time             {seconds:>12.2} s");
-        println!("  training              {rate:>12.0} high-level steps/s");
+        println!(
+            "  wall time             {seconds:>12.2} s ({} trainings)",
+            args.repeats
+        );
+        println!("  training              {rate:>12.0} high-level steps/s (median)");
+        let each: Vec<String> = rates.iter().map(|r| format!("{r:.0}")).collect();
+        println!("  each training         {}", each.join(", "));
     }
     Ok(())
 }
