@@ -177,11 +177,13 @@ class LowLevelEnv(_NearMissEnv):
     ) -> None:
         self._init_common(scenario, setting, render_mode, render_ppm)
         self.normalize_actions = bool(normalize_actions)
-        self._core = _common.Exclusive(
-            _nearmiss.LowLevelCore(self.scenario, self.setting, self.normalize_actions),
-            "environment",
-        )
-        self._step = self._core.method("step")
+        core = _nearmiss.LowLevelCore(self.scenario, self.setting, self.normalize_actions)
+        self._core = _common.Exclusive(core, "environment")
+        # `step` is the native method itself, bound to this instance: a Python frame around it
+        # cost a fifth of a step. It raises ConcurrentUseError itself. Not where a subclass
+        # overrides `step` (its method must win).
+        if type(self).step is LowLevelEnv.step:
+            self.step = core.step  # type: ignore[method-assign]
         self.action_space = _common.action_space(self.scenario, self.normalize_actions)
         self.metadata = _common.metadata(self.scenario)
 
@@ -192,7 +194,9 @@ class LowLevelEnv(_NearMissEnv):
             ValueError: the action is not two numbers (wrong shape or dtype) or has a NaN.
             nearmiss.ResetNeeded: the episode has ended; call ``reset``.
         """
-        return self._step(action)
+        # Shadowed per instance by the native method (see ``__init__``); this runs for
+        # subclasses that override ``step`` and call ``super().step``.
+        return self._core.step(action)
 
     @property
     def applied_action(self) -> tuple[float, float]:

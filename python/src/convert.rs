@@ -73,12 +73,28 @@ fn read_floats<T: Element + Copy + Into<f64>>(
     a: &Bound<'_, PyArray1<T>>,
     out: &mut [f64],
 ) -> PyResult<()> {
-    let r = a.readonly();
-    let v = r.as_array();
-    for (o, x) in out.iter_mut().zip(v.iter()) {
-        *o = (*x).into();
+    // Element by element (`get_owned` follows the strides): the two numbers of an action, where
+    // a read-only borrow of the array (rust-numpy's borrow tracking) cost about a tenth of a
+    // step.
+    for (i, o) in out.iter_mut().enumerate() {
+        let x = a.get_owned([i]).ok_or_else(|| {
+            PyValueError::new_err(format!("{ACTION_EXPECTED}; got too few numbers"))
+        })?;
+        *o = x.into();
     }
     Ok(())
+}
+
+pyo3::import_exception!(nearmiss._common, ConcurrentUseError);
+
+/// `nearmiss.ConcurrentUseError` for an environment entered by a second thread (the message
+/// of `nearmiss._common.Exclusive`, for methods called without that wrapper).
+pub fn concurrent_use() -> PyErr {
+    ConcurrentUseError::new_err(
+        "this environment is being used by another thread; environments are not thread-safe: \
+         make one per thread (or step a vector environment, which steps its copies on several \
+         threads itself)",
+    )
 }
 
 /// One low-level action: `[steering, acceleration]`.

@@ -4,8 +4,9 @@ use crate::convert::{self, ResetNeeded};
 use crate::obs::{self, ObsSpec};
 use crate::scenario::PyScenario;
 use crate::{guard, InternalError};
-use nearmiss_scenarios::{Env, Setting};
+use nearmiss_scenarios::{Env, Setting, StepInfo};
 use numpy::PyArray3;
+use pyo3::intern;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 use std::sync::Arc;
@@ -24,6 +25,53 @@ pub struct LowLevelCore {
     episode: u64,
     /// Set by a caught panic: the state may be inconsistent until the next reset.
     poisoned: bool,
+    /// This episode's info at its start; a step's info is a copy with what changed.
+    info: Option<InfoTemplate>,
+}
+
+/// A step's info dict as a copy of the episode's first one with the changed values set: the
+/// copy shares the key table, where a fresh dict grows twice for its seven keys. Per step this
+/// was about a fifth of `step`'s time on the Python side (measured with perf).
+struct InfoTemplate {
+    dict: Py<PyDict>,
+    first: StepInfo,
+}
+
+impl InfoTemplate {
+    fn new(py: Python<'_>, info: &StepInfo, episode: u64) -> PyResult<Self> {
+        Ok(Self {
+            dict: convert::info_dict(py, info, episode, None)?.unbind(),
+            first: *info,
+        })
+    }
+
+    /// `info` as a dict: the template's copy with the values that differ from the first step's.
+    fn dict<'py>(&self, py: Python<'py>, info: &StepInfo) -> PyResult<Bound<'py, PyDict>> {
+        let d = self.dict.bind(py).copy()?;
+        let f = &self.first;
+        if info.collision != f.collision {
+            d.set_item(intern!(py, "collision"), info.collision)?;
+        }
+        if info.destination != f.destination {
+            d.set_item(intern!(py, "destination"), info.destination)?;
+        }
+        if info.off_map != f.off_map {
+            d.set_item(intern!(py, "off_map"), info.off_map)?;
+        }
+        if info.setting != f.setting {
+            d.set_item(
+                intern!(py, "setting"),
+                convert::setting_str(py, info.setting),
+            )?;
+        }
+        if info.ado_visible != f.ado_visible {
+            d.set_item(intern!(py, "ado_visible"), info.ado_visible)?;
+        }
+        if info.t != f.t {
+            d.set_item(intern!(py, "t"), info.t)?;
+        }
+        Ok(d)
+    }
 }
 
 #[pymethods]
@@ -38,6 +86,7 @@ impl LowLevelCore {
             scale: normalize_actions.then(|| convert::ActionScale::new(&scenario.inner)),
             episode: 0,
             poisoned: false,
+            info: None,
         })
     }
 
@@ -55,41 +104,25 @@ impl LowLevelCore {
         })?;
         self.poisoned = false;
         self.episode = episode;
-        let info = convert::info_dict(py, self.env.info(), episode, None)?;
+        let template = InfoTemplate::new(py, self.env.info(), episode)?;
+        let info = template.dict.bind(py).copy()?;
+        self.info = Some(template);
         Ok((obs, info))
     }
 
     /// One low-level step; returns `(obs, reward, terminated, truncated, info)`.
+    ///
+    /// `nearmiss.LowLevelEnv.step` is this method itself (no Python frame between), so it
+    /// raises `nearmiss.ConcurrentUseError` itself when a second thread enters.
     fn step<'py>(
-        &mut self,
-        py: Python<'py>,
+        slf: &Bound<'py, Self>,
         action: &Bound<'py, PyAny>,
     ) -> PyResult<Bound<'py, PyTuple>> {
-        let mut control = convert::parse_action(action)?;
-        if let Some(s) = &self.scale {
-            control = s.apply(control);
-        }
-        if self.poisoned {
-            return Err(ResetNeeded::new_err(
-                "the environment hit an internal error; call reset before stepping again",
-            ));
-        }
-        let env = &mut self.env;
-        let out = guard("step", || env.step(control).map_err(convert::env_error));
-        let out = match out {
-            Ok(o) => o,
-            Err(e) => {
-                // A panic leaves the world half-stepped; an ordinary error leaves it untouched.
-                if e.is_instance_of::<InternalError>(py) {
-                    self.poisoned = true;
-                }
-                return Err(e);
-            }
-        };
-        let (env, spec) = (&self.env, &self.spec);
-        let obs = guard("step", || obs::of(py, spec, env.observation()))?;
-        let info = convert::info_dict(py, &out.info, self.episode, None)?;
-        (obs, out.reward, out.terminated, out.truncated, info).into_pyobject(py)
+        let py = slf.py();
+        let mut this = slf
+            .try_borrow_mut()
+            .map_err(|_| convert::concurrent_use())?;
+        this.step_borrowed(py, action)
     }
 
     /// The latest observation (a copy).
@@ -151,4 +184,42 @@ pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add("ResetNeeded", m.py().get_type::<ResetNeeded>())?;
     m.add("InternalError", m.py().get_type::<InternalError>())?;
     Ok(())
+}
+
+impl LowLevelCore {
+    /// [`LowLevelCore::step`] once the object is borrowed.
+    fn step_borrowed<'py>(
+        &mut self,
+        py: Python<'py>,
+        action: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyTuple>> {
+        let mut control = convert::parse_action(action)?;
+        if let Some(s) = &self.scale {
+            control = s.apply(control);
+        }
+        if self.poisoned {
+            return Err(ResetNeeded::new_err(
+                "the environment hit an internal error; call reset before stepping again",
+            ));
+        }
+        let env = &mut self.env;
+        let out = guard("step", || env.step(control).map_err(convert::env_error));
+        let out = match out {
+            Ok(o) => o,
+            Err(e) => {
+                // A panic leaves the world half-stepped; an ordinary error leaves it untouched.
+                if e.is_instance_of::<InternalError>(py) {
+                    self.poisoned = true;
+                }
+                return Err(e);
+            }
+        };
+        let (env, spec) = (&self.env, &self.spec);
+        let obs = guard("step", || obs::of(py, spec, env.observation()))?;
+        let info = match &self.info {
+            Some(t) => t.dict(py, &out.info)?,
+            None => convert::info_dict(py, &out.info, self.episode, None)?,
+        };
+        (obs, out.reward, out.terminated, out.truncated, info).into_pyobject(py)
+    }
 }

@@ -233,6 +233,52 @@ def test_info_keys_and_types() -> None:
     assert info["t"] == pytest.approx(0.1 * hl.decision_steps)
 
 
+def test_step_infos_are_fresh_dicts_that_match_the_vector_env() -> None:
+    # The single env builds a step's info from a copy of the episode's first one; the vector
+    # env builds its info arrays on its own. Step by step, over whole episodes (collisions,
+    # arrivals, the crossing car coming into view and leaving it), they must agree.
+    env = nearmiss.LowLevelEnv("cross-traffic")
+    vec = nearmiss.LowLevelVectorEnv(1, "cross-traffic", num_threads=1, copy=True)
+    rng = np.random.default_rng(3)
+    _, info = env.reset(seed=11)
+    vec.reset(seed=11)
+    seen: dict[str, set] = {k: set() for k in nearmiss.INFO_KEYS}
+    previous = None
+    for _ in range(3000):
+        action = np.array([rng.uniform(-0.05, 0.05), rng.uniform(-1, 3)], np.float32)
+        _, r, term, trunc, info = env.step(action)
+        _, vr, vterm, vtrunc, vinfo = vec.step(action[None, :])
+        assert (r, term, trunc) == (vr[0], vterm[0], vtrunc[0])
+        assert tuple(info) == nearmiss.INFO_KEYS
+        key = "final_info" if (term or trunc) else None
+        want = vinfo[key] if key else vinfo
+        for k in nearmiss.INFO_KEYS:
+            got = want[k][0]
+            assert info[k] == got, (k, info[k], got)
+            seen[k].add(info[k])
+        assert info is not previous
+        info["collision"] = "mutated"  # a caller's change must not reach the next step
+        previous = info
+        if term or trunc:
+            env.reset()
+    for k in ("collision", "destination", "ado_visible", "setting"):
+        assert len(seen[k]) == 2, (k, seen[k])
+
+
+def test_a_subclass_overriding_step_is_called() -> None:
+    calls = []
+
+    class Counting(nearmiss.LowLevelEnv):
+        def step(self, action):  # type: ignore[no-untyped-def]
+            calls.append(action)
+            return super().step(action)
+
+    env = Counting("halting-car")
+    env.reset(seed=0)
+    env.step(np.zeros(2, np.float32))
+    assert len(calls) == 1
+
+
 def drive(env: gymnasium.Env, policy, seed: int):
     obs, info = env.reset(seed=seed)
     total, steps = 0.0, 0
