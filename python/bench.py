@@ -25,6 +25,14 @@ from typing import Callable
 _HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 
+# numpy's OpenBLAS starts a thread per core that spins on a core of its own for long after
+# import (6 % of the samples in a perf profile of the single-env loop, none of it in work this
+# benchmark asks for), and it shared the machine's two cores with the environments' threads:
+# the single env measured 0.61–1.09 M steps/s in three runs with it, 1.08–1.10 M without.
+# Nothing measured here calls BLAS, so the benchmark keeps OpenBLAS to one thread unless the
+# caller says otherwise.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
 import gymnasium  # noqa: E402
 import numpy as np  # noqa: E402
 
@@ -196,6 +204,7 @@ def main() -> None:
                     "num_envs": n,
                     "cpus": os.cpu_count(),
                     "python": platform.python_version(),
+                    "openblas_threads": os.environ["OPENBLAS_NUM_THREADS"],
                     "steps_per_second": dict(results),
                     "ratios": ratios,
                 },
