@@ -13,6 +13,7 @@ use crate::buffers::Outputs;
 use crate::convert::ResetNeeded;
 use crate::obs::{ObsSpec, Snapshot};
 use crate::{guard, InternalError};
+use nearmiss_parallel::SpinPool;
 use nearmiss_scenarios::autoreset::{AutoReset, Episodic, Slot};
 use nearmiss_scenarios::{Observation, StepInfo};
 use numpy::PyArrayMethods;
@@ -82,7 +83,10 @@ pub struct VectorCore<E: PyCopy> {
     copies: Mutex<AutoReset<E, Kept>>,
     out: Outputs,
     spec: ObsSpec,
+    /// For resets (rare, and whole episodes' first steps).
     pool: Option<rayon::ThreadPool>,
+    /// For steps: the calling thread and `threads − 1` helpers.
+    spin: SpinPool,
     /// The actions of the next step, parsed into this buffer by the caller.
     pub actions: Vec<E::Action>,
     n: usize,
@@ -104,11 +108,16 @@ impl<E: PyCopy> VectorCore<E> {
         if n == 0 {
             return Err(PyValueError::new_err("num_envs must be at least 1"));
         }
+        let pool = thread_pool(num_threads)?;
+        let threads = pool
+            .as_ref()
+            .map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
         Ok(Self {
             copies: Mutex::new(AutoReset::new(envs)),
             out: Outputs::new(py, &spec, n, high_level)?,
             spec,
-            pool: thread_pool(num_threads)?,
+            pool,
+            spin: SpinPool::new(threads),
             actions: Vec::with_capacity(n),
             n,
             ready: false,
@@ -135,9 +144,7 @@ impl<E: PyCopy> VectorCore<E> {
 
     /// Threads stepping the copies.
     pub fn num_threads(&self) -> usize {
-        self.pool
-            .as_ref()
-            .map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
+        self.spin.threads()
     }
 
     /// Resets every copy (copy `i` starts episode `i` of `master_seed`); returns `(obs, infos)`.
@@ -211,11 +218,8 @@ impl<E: PyCopy> VectorCore<E> {
         }
         let p = self.out.ptrs(py);
         let rows = self.out.obs.rows(py);
-        let n = self.n;
-        let pool = self.pool.as_ref();
         let actions = &self.actions;
         let copies = self.copies.get_mut().unwrap_or_else(|e| e.into_inner());
-        let serial = pool.is_some_and(|p| p.current_num_threads() == 1);
         let keep = |e: &E, o: &E::Outcome, k: &mut Kept| {
             k.obs.copy_from(e.observation());
             k.info = Some(*e.info());
@@ -244,17 +248,15 @@ impl<E: PyCopy> VectorCore<E> {
                 p.done[1].set(i, s.ended);
             }
         };
+        let spin = &mut self.spin;
         let r = py.detach(|| {
             guard("step", || {
-                let stepped = if serial {
-                    // One thread: step on this one, without a hand-over to the pool per call.
-                    copies.step_serial(actions, 0..n, keep, write)
-                } else {
-                    in_pool(pool, || {
-                        copies.step(actions, (0..n).into_par_iter(), keep, write)
-                    })
-                };
-                stepped.map_err(E::error)
+                // This thread steps a part of the copies itself, beside helpers that stay awake
+                // between steps: handing each step to the rayon pool and waiting for it cost
+                // two wake-ups per step.
+                copies
+                    .step_parts(actions, |i| i, keep, write, spin)
+                    .map_err(E::error)
             })
         });
         if let Err(e) = r {

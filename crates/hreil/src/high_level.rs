@@ -13,7 +13,7 @@
 
 use crate::low_level::{LowLevelModel, ModelError};
 use nearmiss_learn::ppo::{DiscreteVecEnv, Transition};
-use nearmiss_parallel::SpinJoin;
+use nearmiss_parallel::SpinPool;
 use nearmiss_scenarios::autoreset::{AutoReset, Episodic, Slot};
 use nearmiss_scenarios::rng::{episode_rng, Process, Rng};
 use nearmiss_scenarios::{Env, EnvError, Observation, Policy, Scenario, SettingChoice};
@@ -403,24 +403,26 @@ impl<E: LowLevelEnv, M: Mode<E>> HighLevelVecEnv<E, M> {
         Ok(&self.obs)
     }
 
-    /// [`HighLevelVecEnv::step`] with the copies in two halves, the second on `join`'s
-    /// helper thread: for a few copies stepped thousands of times a second (PPO's rollouts),
-    /// where a thread pool's wake-ups cost as much as the step. The same results.
-    pub fn step_split(
+    /// [`HighLevelVecEnv::step`] on `pool` (the copies in parts, the first on the calling
+    /// thread): for a few copies stepped thousands of times a second (PPO's rollouts), where
+    /// a thread pool's wake-ups cost as much as the step. The same results.
+    pub fn step_on(
         &mut self,
         modes: &[usize],
-        join: &mut SpinJoin,
+        pool: &mut SpinPool,
     ) -> Result<&[f32], HighLevelError> {
         self.check_modes(modes)?;
         let keep = |e: &HighLevelEnv<E, M>, _: &HighLevelStep, k: &mut Vec<f32>| {
             k.clear();
             k.extend_from_slice(e.low_level().values());
         };
-        let dim = self.obs_dim.max(1);
-        let (first, second) = self.obs.split_at_mut(self.copies.split_point() * dim);
-        let rows = (first.chunks_mut(dim), second.chunks_mut(dim));
         self.copies
-            .step_split(modes, rows, keep, write_values, join)?;
+            .step_parts(modes, |_| (), keep, |_, ()| {}, pool)?;
+        // The observations, on this thread: a few floats per copy.
+        let dim = self.obs_dim.max(1);
+        for (row, s) in self.obs.chunks_mut(dim).zip(self.copies.slots()) {
+            write_values(s, row);
+        }
         Ok(&self.obs)
     }
 
@@ -512,9 +514,9 @@ impl<E: LowLevelEnv, M: Mode<E>> DiscreteVecEnv for HighLevelVecEnv<E, M> {
         &mut self,
         actions: &[usize],
         out: &mut [Transition],
-        join: &mut SpinJoin,
+        pool: &mut SpinPool,
     ) -> Result<&[f32], Self::Error> {
-        self.step_split(actions, join)?;
+        self.step_on(actions, pool)?;
         for (t, s) in out.iter_mut().zip(self.copies.slots()) {
             let o = s.outcome.expect("stepped");
             *t = Transition {

@@ -13,7 +13,7 @@
 //! order, so the result is the same whatever the number of threads.
 
 use crate::ppo::Activation;
-use nearmiss_parallel::SpinJoin;
+use nearmiss_parallel::SpinPool;
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
@@ -563,7 +563,7 @@ impl ActorCritic {
         c: &LossCoefficients,
         workspaces: &mut [Workspace; SHARDS],
         grad: &mut Vec<f32>,
-        join: &mut SpinJoin,
+        join: &mut SpinPool,
     ) -> LossTerms {
         let m = mb.rows();
         let half = m.div_ceil(SHARDS);
@@ -813,7 +813,7 @@ mod tests {
                 &c,
                 &mut Default::default(),
                 &mut grad,
-                &mut SpinJoin::new(2),
+                &mut SpinPool::new(2),
             );
             assert!(
                 terms.clip_fraction > 0.1 && terms.clip_fraction < 0.9,

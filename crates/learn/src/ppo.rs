@@ -30,7 +30,7 @@ use serde::{Deserialize, Serialize};
 use std::path::Path;
 use std::time::Instant;
 
-pub use nearmiss_parallel::SpinJoin;
+pub use nearmiss_parallel::SpinPool;
 
 /// One environment's step as the trainer sees it.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
@@ -60,13 +60,13 @@ pub trait DiscreteVecEnv {
     /// The lowest episode number no environment has started yet (where a resumed run goes on).
     fn next_episode(&self) -> u64;
     /// Steps environment `i` with `actions[i]`, writing its transition into `out[i]`; finished
-    /// environments reset themselves. Returns the new observations. `join` may run part of
-    /// the work on its helper thread; the results must not depend on whether it has one.
+    /// environments reset themselves. Returns the new observations. `pool` may run parts of
+    /// the work on its helper threads; the results must not depend on how many it has.
     fn step(
         &mut self,
         actions: &[usize],
         out: &mut [Transition],
-        join: &mut SpinJoin,
+        pool: &mut SpinPool,
     ) -> Result<&[f32], Self::Error>;
     /// If environment `i`'s last step ended an episode, its final observation.
     fn final_observation(&self, i: usize) -> Option<&[f32]>;
@@ -633,9 +633,10 @@ pub fn train<E: DiscreteVecEnv>(
         value: config.vf_coef as f32,
     };
     let mut workspaces: [Workspace; 2] = Default::default();
-    // One helper thread for the whole run, awake between the rollout's steps and the
-    // minibatches (rayon's wake-ups cost as much as a 16-environment step).
-    let mut join = SpinJoin::with_pool_threads();
+    // One helper thread for the whole run (two halves are all PPO splits), awake between the
+    // rollout's steps and the minibatches (rayon's wake-ups cost as much as a 16-environment
+    // step). The user's thread count (`--threads`, RAYON_NUM_THREADS) says whether it exists.
+    let mut join = SpinPool::new(rayon::current_num_threads().min(2));
     let mut grad = Vec::new();
     // Action sampling: its own stream per update (the initialisation drew from stream 0 of
     // the same seed), so a resumed update samples as an uninterrupted one would.
@@ -898,7 +899,7 @@ impl StepOutputs {
         x: &[f32],
         n: usize,
         workspaces: &mut [Workspace; 2],
-        join: &mut SpinJoin,
+        join: &mut SpinPool,
     ) {
         let mid = n.div_ceil(2);
         let (x0, x1) = x.split_at(mid * net.inputs());
@@ -984,7 +985,7 @@ mod tests {
             &mut self,
             a: &[usize],
             out: &mut [Transition],
-            _: &mut SpinJoin,
+            _: &mut SpinPool,
         ) -> Result<&[f32], Never> {
             // Every step ends every episode; the copies start the next ones.
             self.episodes += self.n as u64;

@@ -12,8 +12,9 @@
 //! into its row, and what to keep of an episode that ends (its final observation, its final
 //! info) before the copy resets. Nothing is allocated per step.
 
-use nearmiss_parallel::SpinJoin;
+use nearmiss_parallel::SpinPool;
 use rayon::prelude::*;
+use std::sync::Mutex;
 
 /// An environment that plays numbered episodes of a master seed.
 pub trait Episodic: Send {
@@ -166,54 +167,38 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
         self.first_error()
     }
 
-    /// [`AutoReset::step`] as two halves — copies `0..mid` on the calling thread, `mid..N` on
-    /// `join`'s helper, with `mid = ⌈N/2⌉` — for steps too short for a thread pool's wake-ups
-    /// (PPO's 16 high-level copies). The same results as the other two, at any thread count.
-    /// `rows` is split the same way: `(rows of 0..mid, rows of mid..N)`.
-    pub fn step_split<R: Send>(
+    /// [`AutoReset::step`] on `pool`: the copies in as many contiguous parts as it has
+    /// threads, the first on the calling thread. For steps too short for a thread pool's
+    /// wake-ups (PPO's 16 high-level copies), or called from a thread outside the pool (a
+    /// Python vector env's), where handing each step to rayon and waiting for it cost two
+    /// wake-ups. `row(i)` is copy `i`'s row. The same results as the other two, at any thread
+    /// count.
+    pub fn step_parts<R>(
         &mut self,
         actions: &[E::Action],
-        rows: (
-            impl ExactSizeIterator<Item = R>,
-            impl ExactSizeIterator<Item = R> + Send,
-        ),
+        row: impl Fn(usize) -> R + Sync,
         keep: impl Fn(&E, &E::Outcome, &mut K) + Sync,
         write: impl Fn(&Slot<E, K>, R) + Sync,
-        join: &mut SpinJoin,
+        pool: &mut SpinPool,
     ) -> Result<(), E::Error>
     where
-        E: Send,
         K: Send,
     {
-        let (seed, n) = self.checked(actions.len(), rows.0.len() + rows.1.len());
-        let mid = self.split_point();
-        assert_eq!(
-            rows.0.len(),
-            mid,
-            "the first rows are those of copies 0..mid"
-        );
-        let (first, second) = self.slots.split_at_mut(mid);
-        let (first_actions, second_actions) = actions.split_at(mid);
-        let (first_rows, second_rows) = rows;
-        let (keep, write) = (&keep, &write);
-        join.join(
-            || {
-                for ((s, a), row) in first.iter_mut().zip(first_actions).zip(first_rows) {
-                    s.advance(*a, seed, n, keep, write, row);
-                }
-            },
-            || {
-                for ((s, a), row) in second.iter_mut().zip(second_actions).zip(second_rows) {
-                    s.advance(*a, seed, n, keep, write, row);
-                }
-            },
-        );
+        let n = self.slots.len();
+        let (seed, copies) = self.checked(actions.len(), n);
+        let len = n.div_ceil(pool.threads().clamp(1, n.max(1))).max(1);
+        // One lock per part, taken once by the thread that runs it (never contended).
+        let parts: Vec<Mutex<&mut [Slot<E, K>]>> =
+            self.slots.chunks_mut(len).map(Mutex::new).collect();
+        pool.run(parts.len(), |p| {
+            let mut slots = parts[p].lock().unwrap_or_else(|e| e.into_inner());
+            for (j, s) in slots.iter_mut().enumerate() {
+                let i = p * len + j;
+                s.advance(actions[i], seed, copies, &keep, &write, row(i));
+            }
+        });
+        drop(parts);
         self.first_error()
-    }
-
-    /// Where [`AutoReset::step_split`] divides the copies: `⌈N/2⌉`.
-    pub fn split_point(&self) -> usize {
-        self.slots.len().div_ceil(2)
     }
 
     /// The master seed and the number of copies, after checking one action and one row per
@@ -361,22 +346,23 @@ mod tests {
     }
 
     #[test]
-    fn split_steps_are_the_parallel_ones_with_or_without_a_helper() {
-        for threads in [1, 2] {
-            let mut join = SpinJoin::new(threads);
+    fn steps_in_parts_are_the_parallel_ones_at_any_thread_count() {
+        for threads in [1, 2, 3, 8] {
+            let mut pool = SpinPool::new(threads);
             let mut v: AutoReset<Counter, u64> = AutoReset::new((0..5).map(|_| Counter::default()));
             let mut obs = vec![[0u64; 2]; 5];
             let write =
                 |s: &Slot<Counter, u64>, row: &mut [u64; 2]| *row = [s.env.episode, s.env.t];
             v.reset(2, 10, obs.par_iter_mut(), write);
-            let mid = v.split_point();
             let mut trace = vec![];
             for _ in 0..12 {
-                let (a, b) = obs.split_at_mut(mid);
-                let rows = (a.iter_mut(), b.iter_mut());
-                v.step_split(&[1; 5], rows, |e, _, k| *k = e.episode, write, &mut join)
+                let rows: Vec<Mutex<[u64; 2]>> = (0..5).map(|_| Mutex::new([0; 2])).collect();
+                let write = |s: &Slot<Counter, u64>, i: usize| {
+                    *rows[i].lock().unwrap() = [s.env.episode, s.env.t]
+                };
+                v.step_parts(&[1; 5], |i| i, |e, _, k| *k = e.episode, write, &mut pool)
                     .unwrap();
-                trace.extend_from_slice(&obs);
+                trace.extend(rows.iter().map(|r| *r.lock().unwrap()));
             }
             assert_eq!(trace[..], run(2).0[5..], "{threads} threads");
         }
