@@ -317,3 +317,42 @@ def test_vector_render() -> None:
     frames = vec.render()
     assert len(frames) == 2 and frames[0].shape == (400, 80, 3) and frames[0].dtype == np.uint8
     assert nearmiss.LowLevelVectorEnv(2, "merge").render() is None
+
+
+@pytest.mark.skipif(not hasattr(__import__("os"), "fork"), reason="needs os.fork")
+def test_a_vector_env_still_steps_in_a_forked_child() -> None:
+    # The helper threads that step part of the copies are not copied by fork; the child must
+    # step on its own thread rather than wait for them.
+    import os
+    import time
+
+    env = nearmiss.LowLevelVectorEnv(64, "halting-car", num_threads=2)
+    env.reset(seed=0)
+    actions = np.zeros((64, 2), np.float32)
+    parent_obs, *_ = env.step(actions)
+    parent_obs = parent_obs.copy()
+    pid = os.fork()
+    if pid == 0:  # the child: step, compare with a fresh env on one thread, report by exit code
+        try:
+            obs, *_ = env.step(actions)
+            ref = nearmiss.LowLevelVectorEnv(64, "halting-car", num_threads=1)
+            ref.reset(seed=0)
+            ref.step(actions)
+            want, *_ = ref.step(actions)
+            os._exit(0 if np.array_equal(obs, want) else 3)
+        except BaseException:  # noqa: BLE001
+            os._exit(4)
+    deadline = time.monotonic() + 60
+    while True:
+        done, status = os.waitpid(pid, os.WNOHANG)
+        if done:
+            break
+        if time.monotonic() > deadline:
+            os.kill(pid, 9)
+            os.waitpid(pid, 0)
+            pytest.fail("the forked child hung stepping the vector env")
+        time.sleep(0.05)
+    assert os.WIFEXITED(status) and os.WEXITSTATUS(status) == 0, status
+    # The parent's env is unaffected.
+    obs, *_ = env.step(actions)
+    assert obs.shape == parent_obs.shape

@@ -59,6 +59,8 @@ struct Helper {
 /// the module documentation). With one thread, every part runs on the caller in turn.
 pub struct SpinPool {
     helpers: Vec<Helper>,
+    /// The process that started the helpers.
+    pid: u32,
 }
 
 impl SpinPool {
@@ -82,13 +84,17 @@ impl SpinPool {
                 Err(_) => break,
             }
         }
-        Self { helpers }
+        Self {
+            helpers,
+            pid: std::process::id(),
+        }
     }
 
     /// No helpers: everything on the caller.
     pub fn serial() -> Self {
         Self {
             helpers: Vec::new(),
+            pid: std::process::id(),
         }
     }
 
@@ -106,7 +112,14 @@ impl SpinPool {
     /// beyond the helpers on the caller, after its own). Returns when all have finished; a
     /// panic in any part is resumed here after that.
     pub fn run(&mut self, parts: usize, f: impl Fn(usize) + Sync) {
-        let offloaded = parts.saturating_sub(1).min(self.helpers.len());
+        // In a child of `fork` the helpers do not exist (only the forking thread is copied):
+        // everything runs here rather than waiting for them forever.
+        let helpers = if std::process::id() == self.pid {
+            self.helpers.len()
+        } else {
+            0
+        };
+        let offloaded = parts.saturating_sub(1).min(helpers);
         let f: &(dyn Fn(usize) + Sync) = &f;
         // SAFETY: only the lifetime is erased; `Finish` waits for every posted part before
         // `f` (or anything it borrows) goes out of scope.
@@ -186,6 +199,10 @@ fn lock<T>(m: &Mutex<T>) -> std::sync::MutexGuard<'_, T> {
 
 impl Drop for SpinPool {
     fn drop(&mut self) {
+        if std::process::id() != self.pid {
+            // A child of `fork`: no helper threads to stop or join.
+            return;
+        }
         for h in &self.helpers {
             h.shared.state.store(QUIT, Ordering::SeqCst);
             h.handle.thread().unpark();
@@ -213,8 +230,9 @@ fn helper(shared: &Shared) {
             } else {
                 shared.parked.store(true, Ordering::SeqCst);
                 // A part posted after this check finds `parked` set and unparks; one posted
-                // before it is seen here. The timeout is a second line of defence only.
-                if shared.state.load(Ordering::SeqCst) == IDLE {
+                // before it is seen here. (DONE: the caller is still in its own part.) The
+                // timeout is a second line of defence only.
+                if matches!(shared.state.load(Ordering::SeqCst), IDLE | DONE) {
                     thread::park_timeout(Duration::from_millis(10));
                 }
                 shared.parked.store(false, Ordering::SeqCst);
