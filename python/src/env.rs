@@ -30,8 +30,8 @@ pub struct LowLevelCore {
 }
 
 /// A step's info dict as a copy of the episode's first one with the changed values set: the
-/// copy shares the key table, where a fresh dict grows twice for its seven keys. Per step this
-/// was about a fifth of `step`'s time on the Python side (measured with perf).
+/// copy clones the key table, where a fresh dict allocates one and grows it for its seven keys.
+/// Building the dict was about a fifth of `step`'s time on the Python side (measured with perf).
 struct InfoTemplate {
     dict: Py<PyDict>,
     first: StepInfo,
