@@ -8,14 +8,14 @@
 //! differ in any of them.
 
 use crate::low_level::{
-    check_head, mismatch, model_dir, training_csv, CardHead, DataFile, ModelError,
+    action_heads, check_head, mismatch, model_dir, training_csv, CardHead, DataFile, ModelError,
 };
 use burn::prelude::*;
 use nearmiss_camera::{Detector, ImageKind};
 use nearmiss_learn::camera_imitation::{train_camera, CameraDataset, CameraLayers, CameraTrained};
 use nearmiss_learn::camera_network::{image_batch, CameraNetwork, CameraShape, ImageShape};
 use nearmiss_learn::checkpoint::weights_into;
-use nearmiss_learn::{default_device, Checkpointing, Heads, Normalizer, Progress, TrainConfig};
+use nearmiss_learn::{default_device, Checkpointing, Normalizer, Progress, TrainConfig};
 use nearmiss_scenarios::camera_spec::CameraSetup;
 use nearmiss_scenarios::{Observation, Policy, Scenario};
 use nearmiss_sim::Control;
@@ -212,12 +212,7 @@ pub fn train_camera_low_level(
             .map(|s| s.to_string())
             .collect()
     };
-    let b = scenario.spec.action;
-    let heads = Heads {
-        branches,
-        low: vec![b.steering.lo as f32, b.acceleration.lo as f32],
-        high: vec![b.steering.hi as f32, b.acceleration.hi as f32],
-    };
+    let heads = action_heads(scenario, branches);
     let (checkpoints, provenance) = model_dir(out, scenario, branches, &files)?;
     let checkpointing = Checkpointing {
         dir: Some(&checkpoints),

@@ -346,6 +346,16 @@ pub struct HighLevelVecEnv<E: LowLevelEnv, M: Mode<E>> {
     obs: Vec<f32>,
 }
 
+/// What a copy keeps of an episode that ends: its final observation.
+fn keep_values<E: LowLevelEnv, M: Mode<E>>(
+    e: &HighLevelEnv<E, M>,
+    _: &HighLevelStep,
+    kept: &mut Vec<f32>,
+) {
+    kept.clear();
+    kept.extend_from_slice(e.low_level().values());
+}
+
 fn write_values<E: LowLevelEnv, M: Mode<E>>(
     s: &Slot<HighLevelEnv<E, M>, Vec<f32>>,
     row: &mut [f32],
@@ -388,17 +398,14 @@ impl<E: LowLevelEnv, M: Mode<E>> HighLevelVecEnv<E, M> {
     /// Steps copy `i` with mode `modes[i]`; finished copies reset themselves.
     pub fn step(&mut self, modes: &[usize]) -> Result<&[f32], HighLevelError> {
         self.check_modes(modes)?;
-        let keep = |e: &HighLevelEnv<E, M>, _: &HighLevelStep, k: &mut Vec<f32>| {
-            k.clear();
-            k.extend_from_slice(e.low_level().values());
-        };
         if rayon::current_num_threads() == 1 {
             // One thread: no parallel iterator's bookkeeping.
             let rows = self.obs.chunks_mut(self.obs_dim.max(1));
-            self.copies.step_serial(modes, rows, keep, write_values)?;
+            self.copies
+                .step_serial(modes, rows, keep_values, write_values)?;
         } else {
             let rows = self.obs.par_chunks_mut(self.obs_dim.max(1));
-            self.copies.step(modes, rows, keep, write_values)?;
+            self.copies.step(modes, rows, keep_values, write_values)?;
         }
         Ok(&self.obs)
     }
@@ -412,12 +419,8 @@ impl<E: LowLevelEnv, M: Mode<E>> HighLevelVecEnv<E, M> {
         pool: &mut SpinPool,
     ) -> Result<&[f32], HighLevelError> {
         self.check_modes(modes)?;
-        let keep = |e: &HighLevelEnv<E, M>, _: &HighLevelStep, k: &mut Vec<f32>| {
-            k.clear();
-            k.extend_from_slice(e.low_level().values());
-        };
         self.copies
-            .step_parts(modes, |_| (), keep, |_, ()| {}, pool)?;
+            .step_parts(modes, |_| (), keep_values, |_, ()| {}, pool)?;
         // The observations, on this thread: a few floats per copy.
         let dim = self.obs_dim.max(1);
         for (row, s) in self.obs.chunks_mut(dim).zip(self.copies.slots()) {

@@ -120,6 +120,16 @@ pub fn mismatch(path: impl Into<String>, message: impl Into<String>) -> ModelErr
     }
 }
 
+/// `branches` output heads bounded by the scenario's action limits.
+pub(crate) fn action_heads(scenario: &Scenario, branches: usize) -> Heads {
+    let b = scenario.spec.action;
+    Heads {
+        branches,
+        low: vec![b.steering.lo as f32, b.acceleration.lo as f32],
+        high: vec![b.steering.hi as f32, b.acceleration.hi as f32],
+    }
+}
+
 /// Creates the model directory `out` and returns where its checkpoints go, with what they
 /// record and a resume must present again: the scenario, the number of branches and the data
 /// files, in order.
@@ -181,12 +191,7 @@ pub fn train_low_level(
     // validated: its card would have no validation L1 and nothing could load it.
     nearmiss_learn::imitation::split(ds, branches, config)
         .map_err(|e| too_few_episodes(e, &names, &files, plain, config))?;
-    let b = scenario.spec.action;
-    let heads = Heads {
-        branches,
-        low: vec![b.steering.lo as f32, b.acceleration.lo as f32],
-        high: vec![b.steering.hi as f32, b.acceleration.hi as f32],
-    };
+    let heads = action_heads(scenario, branches);
     let (checkpoints, provenance) = model_dir(out, scenario, branches, &files)?;
     let checkpointing = Checkpointing {
         dir: Some(&checkpoints),
