@@ -7,6 +7,7 @@ use crate::guard;
 use crate::obs::ObsSpec;
 use crate::scenario::PyScenario;
 use crate::vector::{in_pool, thread_pool, PyCopy, VectorCore};
+use nearmiss_parallel::SpinPool;
 use nearmiss_scenarios::{Env, EnvError, Observation, StepInfo, StepOutcome, VecEnv};
 use nearmiss_sim::Control;
 use numpy::PyArray3;
@@ -132,7 +133,8 @@ impl VecCore {
 
 /// For `bench.py`: steps/s of the Rust [`VecEnv`] alone, stepping the same batches of actions
 /// (`actions` of shape `(k, num_envs, 2)`, used in turn) for about `seconds`, without Python
-/// in the loop: the baseline that shows what the binding costs.
+/// in the loop, on the same threads as the vector env (the calling thread and spinning
+/// helpers): the baseline that shows what the binding costs.
 #[pyfunction]
 #[pyo3(signature = (scenario, num_envs, actions, seconds, num_threads=None))]
 fn _rust_vec_steps_per_second(
@@ -161,7 +163,12 @@ fn _rust_vec_steps_per_second(
                 .collect()
         })
         .collect();
+    // The same threads as the vector env's: the calling thread and spinning helpers.
     let pool = thread_pool(num_threads)?;
+    let threads = pool
+        .as_ref()
+        .map_or_else(rayon::current_num_threads, |p| p.current_num_threads());
+    let mut spin = SpinPool::new(threads);
     let mut env = VecEnv::new(
         Arc::clone(&scenario.inner),
         nearmiss_scenarios::SettingChoice::Mixed,
@@ -169,18 +176,16 @@ fn _rust_vec_steps_per_second(
     );
     py.detach(|| {
         guard("benchmark", || {
-            in_pool(pool.as_ref(), || {
-                env.reset(0);
-                let start = std::time::Instant::now();
-                let mut steps = 0u64;
-                while start.elapsed().as_secs_f64() < seconds {
-                    for b in &batches {
-                        env.step(b).map_err(convert::env_error)?;
-                        steps += num_envs as u64;
-                    }
+            in_pool(pool.as_ref(), || env.reset(0));
+            let start = std::time::Instant::now();
+            let mut steps = 0u64;
+            while start.elapsed().as_secs_f64() < seconds {
+                for b in &batches {
+                    env.step_on(b, &mut spin).map_err(convert::env_error)?;
+                    steps += num_envs as u64;
                 }
-                Ok(steps as f64 / start.elapsed().as_secs_f64())
-            })
+            }
+            Ok(steps as f64 / start.elapsed().as_secs_f64())
         })
     })
 }

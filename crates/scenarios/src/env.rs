@@ -534,7 +534,7 @@ impl Env {
             speed: ego.speed(),
             heading: ego.heading(),
         };
-        self.obs.ego_progress = scenario.route.project(ego.center()).0;
+        self.obs.ego_progress = scenario.route.progress(ego.center());
         let ns = &spec.observation.noise;
         let step = u64::from(self.steps);
         for (i, slot) in self.vehicles.iter_mut().enumerate() {
@@ -586,6 +586,16 @@ impl Env {
             }
         }
         self.obs.vehicles[scenario.watch_index()].is_some()
+    }
+
+    /// Starts loading this copy's heap data into the caches (a vector env steps it next).
+    pub(crate) fn prefetch(&self) {
+        nearmiss_parallel::prefetch(self.world.entities());
+        nearmiss_parallel::prefetch(&self.vehicles);
+        nearmiss_parallel::prefetch(&self.obs.values);
+        nearmiss_parallel::prefetch(&self.obs.vehicles);
+        nearmiss_parallel::prefetch(&self.prev_obs.values);
+        nearmiss_parallel::prefetch(&self.prev_obs.vehicles);
     }
 
     /// The latest frame of camera `index` (instance ids, and the buffers its kind needs).

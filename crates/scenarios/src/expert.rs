@@ -316,7 +316,7 @@ impl Policy for Expert {
             _ => &ctx.route,
         };
         let s = if self.merging {
-            route.project(obs.ego.position).0
+            route.progress(obs.ego.position)
         } else {
             obs.ego_progress
         };

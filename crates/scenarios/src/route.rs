@@ -7,6 +7,31 @@ use nearmiss_sim::geometry::Point;
 pub struct Route {
     points: Vec<Point>,
     cum: Vec<f64>,
+    /// The segments of non-zero length, with what projecting onto them needs (projection runs
+    /// at every step of every episode).
+    segments: Vec<RouteSegment>,
+}
+
+/// One segment of a route: its start, direction, squared length and length, and the arc
+/// length at its start.
+#[derive(Clone, Copy, Debug)]
+struct RouteSegment {
+    start: Point,
+    d: Point,
+    len2: f64,
+    len: f64,
+    cum: f64,
+}
+
+impl RouteSegment {
+    /// The parameter in [0, 1] of the point of the segment closest to `p`, and the squared
+    /// distance to it.
+    #[inline]
+    fn closest(&self, p: Point) -> (f64, f64) {
+        let t = ((p - self.start).dot(self.d) / self.len2).clamp(0.0, 1.0);
+        let q = self.start + self.d * t;
+        (t, (p - q).norm_squared())
+    }
 }
 
 impl Route {
@@ -19,7 +44,26 @@ impl Route {
             s += w[0].distance_to(w[1]);
             cum.push(s);
         }
-        Self { points, cum }
+        let segments = points
+            .windows(2)
+            .zip(&cum)
+            .filter_map(|(w, &cum)| {
+                let d = w[1] - w[0];
+                let len2 = d.norm_squared();
+                (len2 != 0.0).then(|| RouteSegment {
+                    start: w[0],
+                    d,
+                    len2,
+                    len: len2.sqrt(),
+                    cum,
+                })
+            })
+            .collect();
+        Self {
+            points,
+            cum,
+            segments,
+        }
     }
 
     /// Total length, metres.
@@ -36,21 +80,26 @@ impl Route {
     /// `p` (positive to the left of the direction of travel).
     pub fn project(&self, p: Point) -> (f64, f64) {
         let mut best = (f64::INFINITY, 0.0, 0.0);
-        for (i, w) in self.points.windows(2).enumerate() {
-            let d = w[1] - w[0];
-            let len2 = d.norm_squared();
-            if len2 == 0.0 {
-                continue;
-            }
-            let t = ((p - w[0]).dot(d) / len2).clamp(0.0, 1.0);
-            let q = w[0] + d * t;
-            let dist2 = (p - q).norm_squared();
+        for s in &self.segments {
+            let (t, dist2) = s.closest(p);
             if dist2 < best.0 {
-                let lateral = d.cross(p - w[0]) / len2.sqrt();
-                best = (dist2, self.cum[i] + t * len2.sqrt(), lateral);
+                let lateral = s.d.cross(p - s.start) / s.len;
+                best = (dist2, s.cum + t * s.len, lateral);
             }
         }
         (best.1, best.2)
+    }
+
+    /// The arc length of [`Route::project`], without the lateral offset.
+    pub fn progress(&self, p: Point) -> f64 {
+        let mut best = (f64::INFINITY, 0.0);
+        for s in &self.segments {
+            let (t, dist2) = s.closest(p);
+            if dist2 < best.0 {
+                best = (dist2, s.cum + t * s.len);
+            }
+        }
+        best.1
     }
 
     /// The point at arc length `s` (clamped to the route; extrapolated past its end along the
@@ -138,6 +187,20 @@ mod tests {
         );
         assert_eq!(r.point_at(15.0), Point::new(5.0, 10.0));
         assert_eq!(r.point_at(25.0), Point::new(15.0, 10.0), "extrapolates");
+        for p in [
+            (1.0, 5.0),
+            (5.0, 11.0),
+            (-3.0, -4.0),
+            (7.0, 9.5),
+            (30.0, 30.0),
+        ] {
+            let p = Point::new(p.0, p.1);
+            assert_eq!(
+                r.progress(p),
+                r.project(p).0,
+                "progress is project's arc length"
+            );
+        }
     }
 
     #[test]

@@ -13,6 +13,7 @@
 use crate::autoreset::{AutoReset, Episodic, Slot};
 use crate::env::{Env, EnvError, SettingChoice, StepInfo, StepOutcome};
 use crate::scenario::Scenario;
+use nearmiss_parallel::SpinPool;
 use nearmiss_sim::Control;
 use rayon::prelude::*;
 use std::sync::Arc;
@@ -30,6 +31,9 @@ impl Episodic for Env {
     fn ends(o: &StepOutcome) -> bool {
         o.terminated || o.truncated
     }
+    fn prefetch(&self) {
+        Env::prefetch(self);
+    }
 }
 
 /// N environments stepped together.
@@ -42,6 +46,48 @@ pub struct VecEnv {
 
 fn write_values(s: &Slot<Env, Vec<f32>>, row: &mut [f32]) {
     row.copy_from_slice(&s.env.observation().values);
+}
+
+/// What a copy keeps of an episode that ends: its final observation.
+fn keep(e: &Env, _: &StepOutcome, k: &mut Vec<f32>) {
+    k.clear();
+    k.extend_from_slice(&e.observation().values);
+}
+
+/// A NaN component is refused before any copy steps.
+fn check_actions(actions: &[Control], n: usize) -> Result<(), EnvError> {
+    assert_eq!(actions.len(), n, "one action per environment");
+    match actions
+        .iter()
+        .find(|a| a.steering.is_nan() || a.acceleration.is_nan())
+    {
+        Some(a) => Err(EnvError::NanAction {
+            steering: a.steering,
+            acceleration: a.acceleration,
+        }),
+        None => Ok(()),
+    }
+}
+
+/// The observation buffer, shared by the parts of [`VecEnv::step_on`], each writing its own
+/// rows.
+#[derive(Clone, Copy)]
+struct RowWriter(*mut f32, usize);
+
+// SAFETY: the parts write disjoint rows (see `row`), and the buffer outlives the step.
+unsafe impl Sync for RowWriter {}
+unsafe impl Send for RowWriter {}
+
+impl RowWriter {
+    /// Row `i` of width `dim`.
+    ///
+    /// # Safety
+    /// No other reference to row `i` may exist while it is used.
+    #[allow(clippy::mut_from_ref)]
+    unsafe fn row(&self, i: usize, dim: usize) -> &mut [f32] {
+        assert!((i + 1) * dim <= self.1, "row {i} in the buffer");
+        unsafe { std::slice::from_raw_parts_mut(self.0.add(i * dim), dim) }
+    }
 }
 
 impl VecEnv {
@@ -79,20 +125,7 @@ impl VecEnv {
 
     /// Steps copy `i` with `actions[i]`; finished copies reset themselves.
     pub fn step(&mut self, actions: &[Control]) -> Result<&[f32], EnvError> {
-        assert_eq!(actions.len(), self.len(), "one action per environment");
-        if let Some(a) = actions
-            .iter()
-            .find(|a| a.steering.is_nan() || a.acceleration.is_nan())
-        {
-            return Err(EnvError::NanAction {
-                steering: a.steering,
-                acceleration: a.acceleration,
-            });
-        }
-        let keep = |e: &Env, _: &StepOutcome, k: &mut Vec<f32>| {
-            k.clear();
-            k.extend_from_slice(&e.observation().values);
-        };
+        check_actions(actions, self.len())?;
         if rayon::current_num_threads() == 1 {
             // One thread: no parallel iterator's bookkeeping.
             let rows = self.obs.chunks_mut(self.obs_dim.max(1));
@@ -101,6 +134,25 @@ impl VecEnv {
             let rows = self.obs.par_chunks_mut(self.obs_dim.max(1));
             self.copies.step(actions, rows, keep, write_values)?;
         }
+        Ok(&self.obs)
+    }
+
+    /// [`VecEnv::step`] on `pool` (the copies in one contiguous part per thread, the first on
+    /// the calling thread), as the Python vector envs step: the same results.
+    pub fn step_on(
+        &mut self,
+        actions: &[Control],
+        pool: &mut SpinPool,
+    ) -> Result<&[f32], EnvError> {
+        check_actions(actions, self.len())?;
+        let dim = self.obs_dim;
+        let rows = RowWriter(self.obs.as_mut_ptr(), self.obs.len());
+        let write = |s: &Slot<Env, Vec<f32>>, i: usize| {
+            // SAFETY: row `i` is written by the one part that steps copy `i`, and rows
+            // do not overlap.
+            write_values(s, unsafe { rows.row(i, dim) });
+        };
+        self.copies.step_parts(actions, |i| i, keep, write, pool)?;
         Ok(&self.obs)
     }
 
@@ -146,6 +198,13 @@ mod tests {
 
     /// Drives every copy with the aggressive expert for `steps` steps; returns all observations.
     fn rollout(threads: usize, steps: usize) -> Vec<f32> {
+        rollout_with(threads, None, steps)
+    }
+
+    /// [`rollout`]; with `spin`, the steps run on a [`SpinPool`] of that many threads
+    /// ([`VecEnv::step_on`]).
+    fn rollout_with(threads: usize, spin: Option<usize>, steps: usize) -> Vec<f32> {
+        let mut spin = spin.map(SpinPool::new);
         let pool = rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
             .build()
@@ -163,7 +222,11 @@ mod tests {
                 let actions: Vec<Control> = (0..16)
                     .map(|i| experts[i].act(v.env(i).observation(), &mut rng))
                     .collect();
-                trace.extend_from_slice(v.step(&actions).unwrap());
+                let obs = match &mut spin {
+                    Some(p) => v.step_on(&actions, p).unwrap(),
+                    None => v.step(&actions).unwrap(),
+                };
+                trace.extend_from_slice(obs);
                 for (i, e) in experts.iter_mut().enumerate() {
                     if v.final_observation(i).is_some() {
                         e.reset(&mut rng);
@@ -183,6 +246,21 @@ mod tests {
             .iter()
             .zip(&two)
             .all(|(a, b)| a.to_bits() == b.to_bits()));
+    }
+
+    #[test]
+    fn steps_on_a_spin_pool_are_the_same_at_any_thread_count() {
+        let reference = rollout(1, 400);
+        for threads in [1, 2, 3] {
+            let on = rollout_with(1, Some(threads), 400);
+            assert_eq!(on.len(), reference.len());
+            assert!(
+                on.iter()
+                    .zip(&reference)
+                    .all(|(a, b)| a.to_bits() == b.to_bits()),
+                "{threads} threads"
+            );
+        }
     }
 
     #[test]
