@@ -193,8 +193,19 @@ pub fn parse_actions(obj: &Bound<'_, PyAny>, n: usize, out: &mut Vec<Control>) -
     out.clear();
     fn fill<T: Element + Copy + Into<f64>>(a: &Bound<'_, PyArray2<T>>, out: &mut Vec<Control>) {
         let r = a.readonly();
-        for row in r.as_array().rows() {
-            out.push(Control::new(row[0].into(), row[1].into()));
+        // A C-contiguous array (what a policy hands over) is read as pairs; this runs on the
+        // vector env's calling thread while its helpers wait, at every step.
+        // (`as_slice` also accepts a Fortran-ordered array, whose pairs are not rows.)
+        match r.as_slice().ok().filter(|_| r.is_c_contiguous()) {
+            Some(flat) => out.extend(
+                flat.chunks_exact(2)
+                    .map(|p| Control::new(p[0].into(), p[1].into())),
+            ),
+            None => {
+                for row in r.as_array().rows() {
+                    out.push(Control::new(row[0].into(), row[1].into()));
+                }
+            }
         }
     }
     if let Ok(a) = obj.cast::<PyArray2<f32>>() {

@@ -123,6 +123,34 @@ def test_results_do_not_depend_on_the_thread_count(high_level: bool) -> None:
         np.testing.assert_array_equal(a, b)
 
 
+def test_actions_in_any_memory_layout_step_the_same() -> None:
+    """C-contiguous actions are read as pairs; strided, Fortran-ordered and float64 ones take
+    the general path: the same trajectories."""
+    rng = np.random.default_rng(1)
+    low = nearmiss.LowLevelEnv("cross-traffic").action_space
+    batches = [rng.uniform(low.low, low.high, (N, 2)).astype(np.float32) for _ in range(60)]
+    layouts = {
+        "contiguous": lambda a: a,
+        "fortran": np.asfortranarray,
+        "strided": lambda a: np.repeat(a, 2, axis=0)[::2],
+        "float64": lambda a: a.astype(np.float64),
+        "columns of a wider array": lambda a: np.concatenate([a, a], axis=1)[:, :2],
+    }
+    runs = {}
+    for name, layout in layouts.items():
+        vec = nearmiss.LowLevelVectorEnv(N, "cross-traffic")
+        out = [vec.reset(seed=8)[0].copy()]
+        for b in batches:
+            a = layout(b)
+            assert name == "contiguous" or name == "float64" or not a.flags.c_contiguous
+            o, r, *_ = vec.step(a)
+            out += [o.copy(), r.copy()]
+        runs[name] = out
+    for name, out in runs.items():
+        for a, b in zip(runs["contiguous"], out):
+            np.testing.assert_array_equal(a, b, err_msg=name)
+
+
 def test_same_step_layout_matches_gymnasiums_sync_vector_env() -> None:
     """The infos of an auto-reset step have the keys, masks and kinds that Gymnasium's own
     SyncVectorEnv in SAME_STEP mode produces from the single env."""

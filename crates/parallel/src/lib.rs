@@ -21,29 +21,6 @@ use std::sync::{Arc, Mutex};
 use std::thread::{self, JoinHandle};
 use std::time::Duration;
 
-/// Asks the CPU to bring the `bytes` bytes at `data` into its caches, without waiting for them
-/// and without changing anything: for loops over many small objects each in its own heap
-/// allocation (a vector env's copies), where the next copy's memory can load while this one
-/// computes. A no-op on other architectures.
-#[inline]
-pub fn prefetch<T>(data: &[T]) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        use std::arch::x86_64::{_mm_prefetch, _MM_HINT_T0};
-        let start = data.as_ptr().cast::<i8>();
-        let bytes = std::mem::size_of_val(data);
-        let mut offset = 0;
-        while offset < bytes {
-            // SAFETY: a prefetch is a hint; it never faults and reads nothing into the program.
-            // The address is inside `data` (or one past its end when it is empty, not reached).
-            unsafe { _mm_prefetch::<_MM_HINT_T0>(start.wrapping_add(offset)) };
-            offset += 64;
-        }
-    }
-    #[cfg(not(target_arch = "x86_64"))]
-    let _ = data;
-}
-
 const IDLE: u32 = 0;
 const POSTED: u32 = 1;
 const DONE: u32 = 2;

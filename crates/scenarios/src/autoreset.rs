@@ -30,9 +30,6 @@ pub trait Episodic: Send {
     fn advance(&mut self, action: Self::Action) -> Result<Self::Outcome, Self::Error>;
     /// Whether `outcome` ends the episode (terminated or truncated).
     fn ends(outcome: &Self::Outcome) -> bool;
-    /// Starts loading this copy's memory into the caches (it is stepped next); nothing by
-    /// default.
-    fn prefetch(&self) {}
 }
 
 /// Copy `i` and what its last step left.
@@ -164,11 +161,8 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
         write: impl Fn(&Slot<E, K>, R),
     ) -> Result<(), E::Error> {
         let (seed, n) = self.checked(actions.len(), rows.len());
-        for (i, (a, row)) in actions.iter().zip(rows).enumerate() {
-            if let Some(next) = self.slots.get(i + 1) {
-                next.env.prefetch();
-            }
-            self.slots[i].advance(*a, seed, n, &keep, &write, row);
+        for ((s, a), row) in self.slots.iter_mut().zip(actions).zip(rows) {
+            s.advance(*a, seed, n, &keep, &write, row);
         }
         self.first_error()
     }
@@ -198,12 +192,9 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
             self.slots.chunks_mut(len).map(Mutex::new).collect();
         pool.run(parts.len(), |p| {
             let mut slots = parts[p].lock().unwrap_or_else(|e| e.into_inner());
-            for j in 0..slots.len() {
-                if let Some(next) = slots.get(j + 1) {
-                    next.env.prefetch();
-                }
+            for (j, s) in slots.iter_mut().enumerate() {
                 let i = p * len + j;
-                slots[j].advance(actions[i], seed, copies, &keep, &write, row(i));
+                s.advance(actions[i], seed, copies, &keep, &write, row(i));
             }
         });
         drop(parts);

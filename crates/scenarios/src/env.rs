@@ -588,16 +588,6 @@ impl Env {
         self.obs.vehicles[scenario.watch_index()].is_some()
     }
 
-    /// Starts loading this copy's heap data into the caches (a vector env steps it next).
-    pub(crate) fn prefetch(&self) {
-        nearmiss_parallel::prefetch(self.world.entities());
-        nearmiss_parallel::prefetch(&self.vehicles);
-        nearmiss_parallel::prefetch(&self.obs.values);
-        nearmiss_parallel::prefetch(&self.obs.vehicles);
-        nearmiss_parallel::prefetch(&self.prev_obs.values);
-        nearmiss_parallel::prefetch(&self.prev_obs.vehicles);
-    }
-
     /// The latest frame of camera `index` (instance ids, and the buffers its kind needs).
     pub fn camera_frame(&self, index: usize) -> Option<&Frame> {
         self.cameras.get(index).map(|r| &r.frame)

@@ -31,9 +31,6 @@ impl Episodic for Env {
     fn ends(o: &StepOutcome) -> bool {
         o.terminated || o.truncated
     }
-    fn prefetch(&self) {
-        Env::prefetch(self);
-    }
 }
 
 /// N environments stepped together.

@@ -127,18 +127,7 @@ impl World {
     /// `None`, whether any movable entity collides with anything.
     pub fn collision_exists(&self, agent: Option<EntityId>) -> bool {
         match agent {
-            // `collisions_of(a).next().is_some()`, with `a`'s shape made once (this runs at
-            // every step of every episode).
-            Some(a) => {
-                let ea = &self.entities[a.0];
-                if !ea.collidable {
-                    return false;
-                }
-                let sa = ea.shape();
-                self.entities.iter().enumerate().any(|(b, eb)| {
-                    b != a.0 && eb.collidable && geometry::intersects(&sa, &eb.shape())
-                })
-            }
+            Some(a) => self.collisions_of(a).next().is_some(),
             None => (0..self.entities.len())
                 .filter(|&i| self.entities[i].is_movable())
                 .any(|i| self.collisions_of(EntityId(i)).next().is_some()),
@@ -338,45 +327,6 @@ mod tests {
         assert!(!w.collision_exists(Some(a)));
         assert!(!w.collision_exists(None));
         assert!((w.distance(a, p) - 0.0).abs() < 1e-12);
-    }
-
-    #[test]
-    fn collision_exists_agrees_with_collisions_of() {
-        let mut w = World::new(0.1, 100.0, 100.0);
-        w.add(Entity::rectangle_building(
-            Point::new(50.0, 50.0),
-            Point::new(20.0, 10.0),
-        ));
-        w.add(Entity::circle_building(Point::new(20.0, 70.0), 6.0));
-        w.add(Entity::painting(
-            Point::new(50.0, 30.0),
-            Point::new(60.0, 0.3),
-            0.0,
-            Color::WHITE,
-        ));
-        let a = w.add(Entity::car(Point::new(0.0, 0.0), 0.0));
-        let other = w.add(Entity::car(Point::new(30.0, 40.0), 1.0));
-        let (mut hits, mut misses) = (0, 0);
-        for (k, flag) in [true, false].into_iter().enumerate() {
-            w.get_mut(other).collidable = flag;
-            for x in (0..100).step_by(3) {
-                for y in (0..100).step_by(3) {
-                    let h = (x * 7 + y * 13 + k) as f64 * 0.1;
-                    w.get_mut(a).pose =
-                        crate::dynamics::Pose::new(Point::new(x as f64, y as f64), h);
-                    let expected = w.collisions_of(a).next().is_some();
-                    assert_eq!(w.collision_exists(Some(a)), expected, "at ({x}, {y}, {h})");
-                    if expected {
-                        hits += 1;
-                    } else {
-                        misses += 1;
-                    }
-                }
-            }
-        }
-        assert!(hits > 20 && misses > 20, "{hits} hits, {misses} misses");
-        w.get_mut(a).collidable = false;
-        assert!(!w.collision_exists(Some(a)));
     }
 
     #[test]
