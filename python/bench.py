@@ -127,8 +127,9 @@ def main() -> None:
         single(gymnasium.make(nearmiss.env_id(args.scenario)), acts),
     )
     # The vector env against the same copies and actions stepped in Rust alone, measured in
-    # turns (rounds of a fifth of --seconds each, medians reported), so that the machine's
-    # drift affects both sides alike; the ratio is the median of the rounds' ratios.
+    # turns (ten rounds of a tenth of --seconds each, medians reported), so that the machine's
+    # drift affects both sides alike; the ratio is the median of the rounds' ratios. Every other
+    # round measures Rust alone first, so that a drift within a round favours neither side.
     baseline = nearmiss._nearmiss._rust_vec_steps_per_second
     stacked = np.stack(batches)
     cpus = os.cpu_count()
@@ -150,26 +151,28 @@ def main() -> None:
         ),
     }
     rounds: dict[str, list[float]] = {k: [] for k in sides}
-    budget = max(args.seconds / 5, 0.1)
-    for _ in range(5):
-        for name, run in sides.items():
-            if name.startswith("  the same in Rust"):
-                rounds[name].append(run(budget))  # already steps/s (timed in Rust)
-            else:
-                rounds[name].append(timed(run, budget))
+    budget = max(args.seconds / 10, 0.1)
+    pairs = [list(sides)[:2], list(sides)[2:]]
+    for r in range(10):
+        for pair in pairs:
+            for name in pair if r % 2 == 0 else pair[::-1]:
+                run = sides[name]
+                if name.startswith("  the same in Rust"):
+                    rounds[name].append(run(budget))  # already steps/s (timed in Rust)
+                else:
+                    rounds[name].append(timed(run, budget))
     names = list(sides)
     for name in names:
         results.append((name, float(np.median(rounds[name]))))
         if not args.json:
             print(f"{name:<58} {results[-1][1]:>14,.0f}", flush=True)
-    ratios = {
-        f"vector env / Rust alone, {cpus} threads": float(
-            np.median(np.array(rounds[names[0]]) / np.array(rounds[names[1]]))
-        ),
-        "vector env / Rust alone, 1 thread": float(
-            np.median(np.array(rounds[names[2]]) / np.array(rounds[names[3]]))
-        ),
+    round_ratios = {
+        f"vector env / Rust alone, {cpus} threads": np.array(rounds[names[0]])
+        / np.array(rounds[names[1]]),
+        "vector env / Rust alone, 1 thread": np.array(rounds[names[2]])
+        / np.array(rounds[names[3]]),
     }
+    ratios = {k: float(np.median(v)) for k, v in round_ratios.items()}
     if not args.json:
         for k, v in ratios.items():
             print(f"  {k:<56} {100 * v:>13.1f}%", flush=True)
@@ -207,6 +210,9 @@ def main() -> None:
                     "openblas_threads": os.environ["OPENBLAS_NUM_THREADS"],
                     "steps_per_second": dict(results),
                     "ratios": ratios,
+                    "ratio_of_each_round": {
+                        k: [round(float(x), 4) for x in v] for k, v in round_ratios.items()
+                    },
                 },
                 indent=2,
             )
