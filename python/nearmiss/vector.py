@@ -161,10 +161,10 @@ class LowLevelVectorEnv(_NearMissVectorEnv):
     Args:
         num_envs: number of copies.
         scenario, setting, render_mode, render_ppm: as for :class:`nearmiss.LowLevelEnv`.
-        num_threads: threads to step with; ``None`` for one per core. The calling thread steps a
-            share of the copies itself, beside ``num_threads - 1`` helper threads that stay
-            awake between steps (they spin about 50 µs, then yield, then sleep), so that a
-            step does not wait for a sleeping thread to wake.
+        num_threads: threads to step with (at most one per copy); ``None`` for one per core.
+            The calling thread steps a share of the copies itself, beside ``num_threads - 1``
+            helper threads that stay awake between steps (they spin about 50 µs, then yield,
+            then sleep), so that a step does not wait for a sleeping thread to wake.
         autoreset_mode: only ``AutoresetMode.SAME_STEP`` (the default).
         normalize_actions: actions in ``[-1, 1]²``, as for :class:`nearmiss.LowLevelEnv`.
         copy: return fresh arrays from every ``step`` instead of the env's own buffers (which
@@ -228,10 +228,10 @@ class HighLevelVectorEnv(_NearMissVectorEnv):
         num_envs: number of copies.
         scenario, setting, low_level, decision_steps, render_mode, render_ppm: as for
             :class:`nearmiss.HighLevelEnv`.
-        num_threads: threads to step with; ``None`` for one per core. The calling thread steps a
-            share of the copies itself, beside ``num_threads - 1`` helper threads that stay
-            awake between steps (they spin about 50 µs, then yield, then sleep), so that a
-            step does not wait for a sleeping thread to wake.
+        num_threads: threads to step with (at most one per copy); ``None`` for one per core.
+            The calling thread steps a share of the copies itself, beside ``num_threads - 1``
+            helper threads that stay awake between steps (they spin about 50 µs, then yield,
+            then sleep), so that a step does not wait for a sleeping thread to wake.
         autoreset_mode: only ``AutoresetMode.SAME_STEP`` (the default).
         copy: fresh arrays from every call instead of the env's own buffers, as for
             :class:`LowLevelVectorEnv`.

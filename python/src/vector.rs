@@ -117,7 +117,8 @@ impl<E: PyCopy> VectorCore<E> {
             out: Outputs::new(py, &spec, n, high_level)?,
             spec,
             pool,
-            spin: SpinPool::new(threads),
+            // No more threads than copies: a helper without a copy to step would only spin.
+            spin: SpinPool::new(threads.min(n)),
             actions: Vec::with_capacity(n),
             n,
             ready: false,

@@ -123,6 +123,22 @@ def test_results_do_not_depend_on_the_thread_count(high_level: bool) -> None:
         np.testing.assert_array_equal(a, b)
 
 
+@pytest.mark.parametrize("high_level", [False, True])
+def test_no_more_threads_than_copies(high_level: bool) -> None:
+    """A helper thread without a copy to step would only spin: the env keeps one per copy."""
+    many = vector_env(high_level, "halting-car", 2, num_threads=4)
+    assert many.num_threads == 2
+    one = vector_env(high_level, "halting-car", 2, num_threads=1)
+    assert one.num_threads == 1
+    for vec in (many, one):
+        vec.reset(seed=4)
+        vec.action_space.seed(2)
+    for _ in range(50):
+        a = many.action_space.sample()
+        for x, y in zip(many.step(a)[:4], one.step(a)[:4]):
+            np.testing.assert_array_equal(x, y)
+
+
 def test_actions_in_any_memory_layout_step_the_same() -> None:
     """C-contiguous actions are read as pairs; strided, Fortran-ordered and float64 ones take
     the general path: the same trajectories."""
