@@ -79,27 +79,31 @@ impl Route {
     /// Arc length of the point of the route closest to `p`, and the signed lateral offset of
     /// `p` (positive to the left of the direction of travel).
     pub fn project(&self, p: Point) -> (f64, f64) {
-        let mut best = (f64::INFINITY, 0.0, 0.0);
-        for s in &self.segments {
-            let (t, dist2) = s.closest(p);
-            if dist2 < best.0 {
-                let lateral = s.d.cross(p - s.start) / s.len;
-                best = (dist2, s.cum + t * s.len, lateral);
-            }
+        match self.nearest(p) {
+            Some((s, t)) => (s.cum + t * s.len, s.d.cross(p - s.start) / s.len),
+            None => (0.0, 0.0),
         }
-        (best.1, best.2)
     }
 
     /// The arc length of [`Route::project`], without the lateral offset.
     pub fn progress(&self, p: Point) -> f64 {
-        let mut best = (f64::INFINITY, 0.0);
+        self.nearest(p).map_or(0.0, |(s, t)| s.cum + t * s.len)
+    }
+
+    /// The segment closest to `p` (the first of equally close ones) and the parameter of the
+    /// closest point on it.
+    #[inline]
+    fn nearest(&self, p: Point) -> Option<(&RouteSegment, f64)> {
+        let mut best: Option<(&RouteSegment, f64)> = None;
+        let mut best_dist2 = f64::INFINITY;
         for s in &self.segments {
             let (t, dist2) = s.closest(p);
-            if dist2 < best.0 {
-                best = (dist2, s.cum + t * s.len);
+            if dist2 < best_dist2 {
+                best_dist2 = dist2;
+                best = Some((s, t));
             }
         }
-        best.1
+        best
     }
 
     /// The point at arc length `s` (clamped to the route; extrapolated past its end along the
