@@ -14,7 +14,12 @@
 
 use nearmiss_parallel::SpinPool;
 use rayon::prelude::*;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Mutex;
+
+/// How many chunks [`AutoReset::step_parts`] cuts per thread: enough that threads finishing
+/// at different times even out, few enough that claiming one costs nothing beside its steps.
+const CHUNKS_PER_THREAD: usize = 8;
 
 /// An environment that plays numbered episodes of a master seed.
 pub trait Episodic: Send {
@@ -167,8 +172,9 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
         self.first_error()
     }
 
-    /// [`AutoReset::step`] on `pool`: the copies in as many contiguous parts as it has
-    /// threads, the first on the calling thread. For steps too short for a thread pool's
+    /// [`AutoReset::step`] on `pool`: the copies in contiguous chunks, about eight per
+    /// thread, which the calling thread and the helpers take in turn until none is left (so a
+    /// thread that started late, or a core that runs slow, takes fewer). For steps too short for a thread pool's
     /// wake-ups (PPO's 16 high-level copies), or called from a thread outside the pool (a
     /// Python vector env's), where handing each step to rayon and waiting for it cost two
     /// wake-ups. `row(i)` is copy `i`'s row. The same results as the other two, at any thread
@@ -186,18 +192,22 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
     {
         let n = self.slots.len();
         let (seed, copies) = self.checked(actions.len(), n);
-        let len = n.div_ceil(pool.threads().clamp(1, n.max(1))).max(1);
-        // One lock per part, taken once by the thread that runs it (never contended).
-        let parts: Vec<Mutex<&mut [Slot<E, K>]>> =
+        let threads = pool.threads().clamp(1, n.max(1));
+        let len = n.div_ceil(threads * CHUNKS_PER_THREAD).max(1);
+        // One lock per chunk, taken once by the thread that claimed it (never contended).
+        let chunks: Vec<Mutex<&mut [Slot<E, K>]>> =
             self.slots.chunks_mut(len).map(Mutex::new).collect();
-        pool.run(parts.len(), |p| {
-            let mut slots = parts[p].lock().unwrap_or_else(|e| e.into_inner());
+        let next = AtomicUsize::new(0);
+        pool.run(threads.min(chunks.len()), |_| loop {
+            let c = next.fetch_add(1, Ordering::Relaxed);
+            let Some(chunk) = chunks.get(c) else { break };
+            let mut slots = chunk.lock().unwrap_or_else(|e| e.into_inner());
             for (j, s) in slots.iter_mut().enumerate() {
-                let i = p * len + j;
+                let i = c * len + j;
                 s.advance(actions[i], seed, copies, &keep, &write, row(i));
             }
         });
-        drop(parts);
+        drop(chunks);
         self.first_error()
     }
 

@@ -504,7 +504,9 @@ impl Env {
         // Double buffering: keep the observation the action came from, write the new one.
         std::mem::swap(&mut self.obs, &mut self.prev_obs);
         let ado_visible = self.observe();
-        self.last_info = StepInfo {
+        // Built in a local and returned from it: reading it back from `self` after storing it
+        // field by field stalled store-to-load forwarding (15 % of this function's samples).
+        let info = StepInfo {
             collision,
             destination,
             off_map,
@@ -514,11 +516,12 @@ impl Env {
             ado_visible,
             applied: control,
         };
+        self.last_info = info;
         Ok(StepOutcome {
             reward,
             terminated,
             truncated,
-            info: self.last_info,
+            info,
         })
     }
 

@@ -160,7 +160,7 @@ pub fn pure_pursuit(center: Point, axis: Point, target: Point, wheelbase: f64) -
     }
     // sin α · ld = cross(axis, d); the curvature through the target is 2 sin α / ld.
     let curvature = 2.0 * axis.cross(d) / ld2;
-    (wheelbase * curvature).atan()
+    libm::atan(wheelbase * curvature)
 }
 
 #[cfg(test)]

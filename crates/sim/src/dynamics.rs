@@ -213,15 +213,16 @@ impl Motion {
             );
             self.velocity = a * new_speed;
         } else {
-            // lr / (lf + lr) with lf = lr.
-            let beta = (lr / (lr + lr) * delta.tan()).atan();
-            let new_heading = heading + (s / lr) * beta.sin() * dt / 2.0;
-            let (sa, ca) = ((heading + new_heading) / 2.0 + beta).sin_cos();
+            // lr / (lf + lr) with lf = lr. Trigonometry is `libm`'s (see the workspace manifest):
+            // the same bits on every platform.
+            let beta = libm::atan(lr / (lr + lr) * libm::tan(delta));
+            let new_heading = heading + (s / lr) * libm::sin(beta) * dt / 2.0;
+            let (sa, ca) = libm::sincos((heading + new_heading) / 2.0 + beta);
             pose.center = Point::new(
                 pose.center.x + s * ca * dt / 2.0,
                 pose.center.y + s * sa * dt / 2.0,
             );
-            let (sh, ch) = new_heading.sin_cos();
+            let (sh, ch) = libm::sincos(new_heading);
             self.velocity = Point::new(new_speed * ch, new_speed * sh);
             pose.heading = wrap_angle(new_heading);
             pose.axis = if pose.heading == new_heading {
@@ -247,7 +248,7 @@ impl Motion {
             self.max_speed,
         );
         let mean_speed = (speed + new_speed) / 2.0;
-        let (sm, cm) = ((new_heading + heading) / 2.0).sin_cos();
+        let (sm, cm) = libm::sincos((new_heading + heading) / 2.0);
         let new_velocity = Point::new(mean_speed * cm, mean_speed * sm);
         pose.center = Point::new(
             pose.center.x + (self.velocity.x + new_velocity.x) * dt / 2.0,

@@ -177,7 +177,7 @@ impl World {
     ) -> bool {
         let eye = self.entities[observer.0].center();
         let facing = self.entities[observer.0].pose.axis();
-        let cos_half = fov.map(|f| f.half_angle.min(std::f64::consts::PI).cos());
+        let cos_half = fov.map(|f| libm::cos(f.half_angle.min(std::f64::consts::PI)));
         // The blocker that hid one sight point usually hides the next: try it first.
         let mut last_blocker = None;
         self.entities[target.0].sight_targets().iter().any(|&p| {

@@ -38,7 +38,7 @@ impl Point {
     /// The unit vector at `angle` radians from +x.
     #[inline]
     pub fn from_angle(angle: f64) -> Self {
-        let (s, c) = angle.sin_cos();
+        let (s, c) = libm::sincos(angle);
         Self::new(c, s)
     }
 
