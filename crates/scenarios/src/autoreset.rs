@@ -21,6 +21,11 @@ use std::sync::Mutex;
 /// at different times even out, few enough that claiming one costs nothing beside its steps.
 const CHUNKS_PER_THREAD: usize = 8;
 
+/// How many of one thread's chunks have been claimed, on a cache line of its own.
+#[derive(Default)]
+#[repr(align(128))]
+struct Claimed(AtomicUsize);
+
 /// An environment that plays numbered episodes of a master seed.
 pub trait Episodic: Send {
     /// What one step takes.
@@ -173,8 +178,8 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
     }
 
     /// [`AutoReset::step`] on `pool`: the copies in contiguous chunks, about eight per
-    /// thread, which the calling thread and the helpers take in turn until none is left (so a
-    /// thread that started late, or a core that runs slow, takes fewer). For steps too short for a thread pool's
+    /// thread. Each thread steps its own run of chunks, then takes what is left of the others'
+    /// (so a thread that started late, or a core that runs slow, steps fewer). For steps too short for a thread pool's
     /// wake-ups (PPO's 16 high-level copies), or called from a thread outside the pool (a
     /// Python vector env's), where handing each step to rayon and waiting for it cost two
     /// wake-ups. `row(i)` is copy `i`'s row. The same results as the other two, at any thread
@@ -197,14 +202,25 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
         // One lock per chunk, taken once by the thread that claimed it (never contended).
         let chunks: Vec<Mutex<&mut [Slot<E, K>]>> =
             self.slots.chunks_mut(len).map(Mutex::new).collect();
-        let next = AtomicUsize::new(0);
-        pool.run(threads.min(chunks.len()), |_| loop {
-            let c = next.fetch_add(1, Ordering::Relaxed);
-            let Some(chunk) = chunks.get(c) else { break };
-            let mut slots = chunk.lock().unwrap_or_else(|e| e.into_inner());
-            for (j, s) in slots.iter_mut().enumerate() {
-                let i = c * len + j;
-                s.advance(actions[i], seed, copies, &keep, &write, row(i));
+        // Each thread owns a run of chunks (the same copies at every step, so their data stay
+        // in its core's cache) and, when its own are done, takes the rest of the others'.
+        let parts = threads.min(chunks.len());
+        let per = chunks.len().div_ceil(parts);
+        let claimed: Vec<Claimed> = (0..parts).map(|_| Claimed::default()).collect();
+        pool.run(parts, |p| {
+            for q in (p..parts).chain(0..p) {
+                let home = q * per..((q + 1) * per).min(chunks.len());
+                loop {
+                    let c = home.start + claimed[q].0.fetch_add(1, Ordering::Relaxed);
+                    if c >= home.end {
+                        break;
+                    }
+                    let mut slots = chunks[c].lock().unwrap_or_else(|e| e.into_inner());
+                    for (j, s) in slots.iter_mut().enumerate() {
+                        let i = c * len + j;
+                        s.advance(actions[i], seed, copies, &keep, &write, row(i));
+                    }
+                }
             }
         });
         drop(chunks);
