@@ -261,6 +261,17 @@ mod tests {
     }
 
     #[test]
+    fn no_copies_step_to_nothing_on_any_pool() {
+        let s = Arc::new(Scenario::builtin("halting-car").unwrap().unwrap());
+        let mut v = VecEnv::new(s, SettingChoice::Mixed, 0);
+        v.reset(0);
+        for threads in [1, 2] {
+            let mut pool = SpinPool::new(threads);
+            assert!(v.step_on(&[], &mut pool).unwrap().is_empty());
+        }
+    }
+
+    #[test]
     fn copy_i_plays_episode_i_then_i_plus_n() {
         let s = Arc::new(Scenario::builtin("halting-car").unwrap().unwrap());
         let mut v = VecEnv::new(Arc::clone(&s), SettingChoice::Mixed, 3);
