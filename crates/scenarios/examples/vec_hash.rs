@@ -1,11 +1,12 @@
 //! Whether a change to the simulator keeps every number: `cargo run --release -p
 //! nearmiss-scenarios --example vec_hash -- [SCENARIO] [STEPS] [THREADS]` steps 1,024 copies
 //! (mixed settings, master seed 0) with uniform random actions drawn from a fixed seed and prints
-//! an FNV-1a hash of the bits of every observation of every step, the hash after every 100th
+//! a hash (`rng::hash_words`) of the bits of every observation of every step, the hash after every 100th
 //! step (to find where two builds part), and the steps per second on `THREADS` threads (a
 //! `SpinPool`, as the Python vector env steps them). Build it before and after a change and
 //! compare the lines.
 use nearmiss_parallel::SpinPool;
+use nearmiss_scenarios::rng::hash_words;
 use nearmiss_scenarios::{Scenario, SettingChoice, VecEnv};
 use nearmiss_sim::Control;
 use rand::{RngExt, SeedableRng};
@@ -36,14 +37,16 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut env = VecEnv::new(scenario, SettingChoice::Mixed, COPIES);
     env.reset(0);
     let mut pool = SpinPool::new(threads.max(1));
-    let mut hash = 0xcbf2_9ce4_8422_2325u64;
+    let mut hash = 0u64;
+    let mut words = Vec::new();
     let mut every_100 = Vec::new();
     let start = std::time::Instant::now();
     for k in 0..steps {
         let obs = env.step_on(&batches[k % batches.len()], &mut pool)?;
-        for v in obs {
-            hash = (hash ^ u64::from(v.to_bits())).wrapping_mul(0x0100_0000_01b3);
-        }
+        words.clear();
+        words.push(hash);
+        words.extend(obs.iter().map(|v| u64::from(v.to_bits())));
+        hash = hash_words(&words);
         if k % 100 == 99 {
             every_100.push(format!("{hash:016x}"));
         }

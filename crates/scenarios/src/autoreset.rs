@@ -180,9 +180,9 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
     /// [`AutoReset::step`] on `pool`: the copies in contiguous chunks, about eight per
     /// thread. Each thread steps its own run of chunks, then takes what is left of the
     /// others' (so a thread that started late, or a core that runs slow, steps fewer). For
-    /// steps too short for a thread pool's wake-ups (PPO's 16 high-level copies), or called from a thread outside the pool (a
-    /// Python vector env's), where handing each step to rayon and waiting for it cost two
-    /// wake-ups. `row(i)` is copy `i`'s row. The same results as the other two, at any thread
+    /// steps too short for a thread pool's wake-ups (PPO's 16 high-level copies), or called
+    /// from a thread outside the pool (a Python vector env's), where handing each step to
+    /// rayon and waiting for it cost two wake-ups. `row(i)` is copy `i`'s row. The same results as the other two, at any thread
     /// count.
     pub fn step_parts<R>(
         &mut self,
@@ -201,7 +201,7 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
             return Ok(());
         }
         let threads = pool.threads().clamp(1, n);
-        let len = n.div_ceil(threads * CHUNKS_PER_THREAD).max(1);
+        let len = n.div_ceil(threads * CHUNKS_PER_THREAD);
         // One lock per chunk, taken once by the thread that claimed it (never contended).
         let chunks: Vec<Mutex<&mut [Slot<E, K>]>> =
             self.slots.chunks_mut(len).map(Mutex::new).collect();
