@@ -439,3 +439,109 @@ fn reproduce_camera_trains_and_evaluates_from_images() {
     );
     let _ = std::fs::remove_dir_all(&out);
 }
+
+/// The per-scenario flags name a scenario the study runs and a value in range; anything else
+/// is refused before any work, with the flag and what was expected.
+#[test]
+fn per_scenario_flags_refuse_what_they_cannot_use() {
+    let out = std::env::temp_dir().join(format!("nearmiss-study-flags-{}", std::process::id()));
+    for (flag, value, expected) in [
+        ("--noise-injection", "merge=0.02", "does not run merge"),
+        (
+            "--noise-injection",
+            "halting-car",
+            "expected SCENARIO=VALUE",
+        ),
+        (
+            "--noise-injection",
+            "halting-car=lots",
+            "radians in [0, 0.5]",
+        ),
+        (
+            "--noise-injection",
+            "halting-car=-0.1",
+            "radians in [0, 0.5]",
+        ),
+        (
+            "--noise-injection",
+            "halting-car=NaN",
+            "radians in [0, 0.5]",
+        ),
+        ("--dagger-rounds", "halting-car=1.5", "integer in 0..=10"),
+        ("--dagger-rounds", "halting-car=11", "integer in 0..=10"),
+        (
+            "--switched-demonstrations",
+            "halting-car=yes",
+            "expected on or off",
+        ),
+        (
+            "--switched-demonstrations",
+            "merge=on",
+            "does not run merge",
+        ),
+        (
+            "--human-demonstrations",
+            "merge=people",
+            "does not run merge",
+        ),
+    ] {
+        let o = tiny(&out, "0", &[flag, value]);
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}: {}", stderr(&o));
+        let e = stderr(&o);
+        assert!(
+            e.contains(flag) && e.contains(expected),
+            "{flag} {value}: {e}"
+        );
+        assert!(!out.exists(), "{flag} {value} wrote {out:?}");
+    }
+}
+
+/// `--switched-demonstrations`: each mode's expert also labels episodes that the experts,
+/// switched at random, drove; the CoIL network trains on them, the plain IL baseline does not,
+/// and the configuration records them and their seeds.
+#[test]
+fn switched_demonstrations_join_the_coil_networks_data() {
+    let out = std::env::temp_dir().join(format!("nearmiss-study-switched-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&out);
+    let o = tiny(&out, "5", &["--switched-demonstrations", "halting-car=on"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let json = |p: &Path| -> serde_json::Value {
+        serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+    };
+    for mode in ["aggressive", "timid"] {
+        let side = json(&out.join(format!("halting-car/data/switched-{mode}.parquet.json")));
+        assert_eq!(side["driver"], format!("random-mode:{mode}"), "{side}");
+        assert_eq!(side["episodes"], 64, "{side}");
+    }
+    let files = |model: &str| -> Vec<String> {
+        json(&out.join(format!("halting-car/models/{model}/model.json")))["data"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|f| f["path"].as_str().unwrap().to_string())
+            .collect()
+    };
+    let (coil, il) = (files("coil"), files("il"));
+    assert_eq!(coil.len(), 4, "{coil:?}");
+    assert_eq!(
+        coil.iter()
+            .filter(|p| p.contains("/data/switched-"))
+            .count(),
+        2,
+        "{coil:?}"
+    );
+    assert!(
+        il.len() == 2 && il.iter().all(|p| !p.contains("/data/switched-")),
+        "{il:?}"
+    );
+    let config = json(&out.join("config.json"));
+    let switched = config["switched_demonstrations"].as_array().unwrap();
+    assert!(switched.contains(&"halting-car".into()), "{switched:?}");
+    let seeds = &config["seeds"]["halting-car"];
+    assert!(seeds["switched-demonstrations[1]"].is_u64(), "{seeds}");
+    assert_ne!(
+        seeds["switched-demonstrations[0]"],
+        seeds["demonstrations[0]"]
+    );
+    let _ = std::fs::remove_dir_all(&out);
+}

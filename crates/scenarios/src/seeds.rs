@@ -16,6 +16,9 @@ pub enum Purpose {
     Demonstrations,
     /// Noise-injected demonstrations (DART) of mode `index`.
     NoisyDemonstrations,
+    /// Switched demonstrations of mode `index`: the experts switched at random drive, mode
+    /// `index`'s expert labels.
+    SwitchedDemonstrations,
     /// DAgger data: index = round · 2^16 + mode.
     Dagger,
     /// The branched CoIL network's initialisation, shuffling and validation split: index =
@@ -39,9 +42,10 @@ pub enum Purpose {
 
 impl Purpose {
     /// Every purpose, in a fixed order.
-    pub const ALL: [Purpose; 10] = [
+    pub const ALL: [Purpose; 11] = [
         Purpose::Demonstrations,
         Purpose::NoisyDemonstrations,
+        Purpose::SwitchedDemonstrations,
         Purpose::Dagger,
         Purpose::CoilTraining,
         Purpose::IlTraining,
@@ -57,6 +61,7 @@ impl Purpose {
         match self {
             Purpose::Demonstrations => "demonstrations",
             Purpose::NoisyDemonstrations => "noisy-demonstrations",
+            Purpose::SwitchedDemonstrations => "switched-demonstrations",
             Purpose::Dagger => "dagger",
             Purpose::CoilTraining => "coil-training",
             Purpose::IlTraining => "il-training",
@@ -127,9 +132,9 @@ impl SeedPlan {
         let mut t = BTreeMap::new();
         for p in Purpose::ALL {
             let indices: Vec<u64> = match p {
-                Purpose::Demonstrations | Purpose::NoisyDemonstrations => {
-                    (0..modes as u64).collect()
-                }
+                Purpose::Demonstrations
+                | Purpose::NoisyDemonstrations
+                | Purpose::SwitchedDemonstrations => (0..modes as u64).collect(),
                 Purpose::Dagger => (1..=dagger_rounds)
                     .flat_map(|r| (0..modes).map(move |m| dagger_index(r, m)))
                     .collect(),

@@ -4,7 +4,7 @@ use nearmiss_hreil::high_level_policy::HighLevelConfig;
 use nearmiss_learn::TrainConfig;
 use nearmiss_scenarios::seeds::{coil_index, dagger_index, Purpose, SeedPlan};
 use serde::{Deserialize, Serialize};
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 /// The scenarios of the paper, in its order.
 pub const PAPER_SCENARIOS: [&str; 5] = [
@@ -74,6 +74,13 @@ pub struct StudyConfig {
     /// every state, and the CoIL network (not the plain IL baseline) trains on both sets.
     #[serde(default)]
     pub noise_injection: BTreeMap<String, f64>,
+    /// Switched demonstrations, per scenario: each mode's expert also labels
+    /// `demonstrations_per_mode` episodes driven by the experts switched at random every t_s
+    /// (`random-mode`), and the CoIL network (not the plain IL baseline) trains on them too.
+    /// H-ReIL hands a mode the states the other mode drove into, which its own expert never
+    /// visits; these cover them (docs/imitation.md).
+    #[serde(default, skip_serializing_if = "BTreeSet::is_empty")]
+    pub switched_demonstrations: BTreeSet<String>,
     /// PPO timesteps per scenario where they differ from `high_level.ppo.total_timesteps`.
     #[serde(alias = "switcher_timesteps")]
     pub high_level_timesteps: BTreeMap<String, u64>,
@@ -114,6 +121,11 @@ impl StudyConfig {
             .copied()
             .unwrap_or(1)
             .max(1)
+    }
+
+    /// Whether `scenario`'s CoIL network also learns from switched demonstrations.
+    pub fn switched(&self, scenario: &str) -> bool {
+        self.switched_demonstrations.contains(scenario)
     }
 
     /// The steering noise of `scenario`'s noise-injected demonstrations, if it has any.
@@ -214,6 +226,10 @@ impl StudyConfig {
     /// stopping, Cross Traffic's learned timid mode collided in 16–28 % of difficult episodes
     /// at some seeds (expert < 1 %); with 5,000 demonstrations per mode and the cosine rate it
     /// stayed within 2 points at every seed tried. Merge gets 10,000 and a higher peak rate.
+    /// Wrong Direction's CoIL network also learns from switched demonstrations: without them
+    /// its learned timid mode collided in 2.0–2.7 % of difficult episodes at three tuning
+    /// seeds (expert 0.2–0.4 %), with them as often as its expert. Unprotected Turn's PPO
+    /// gets 1,000,000 steps, as Merge's: at 200,000 H-ReIL was slower and collided more.
     pub fn quick(seed: u64) -> Self {
         let mut high_level = HighLevelConfig::default();
         high_level.ppo.total_timesteps = 200_000;
@@ -249,7 +265,11 @@ impl StudyConfig {
             recorded_episodes: 40,
             dagger_rounds: BTreeMap::new(),
             noise_injection: BTreeMap::from([("merge".to_string(), 0.02)]),
-            high_level_timesteps: BTreeMap::from([("merge".to_string(), 1_000_000)]),
+            switched_demonstrations: BTreeSet::from(["wrong-direction".to_string()]),
+            high_level_timesteps: BTreeMap::from([
+                ("merge".to_string(), 1_000_000),
+                ("unprotected-turn".to_string(), 1_000_000),
+            ]),
             high_level_restarts: 3,
             coil_restarts: BTreeMap::from([("merge".to_string(), 3)]),
             human_demonstrations: BTreeMap::new(),
@@ -290,6 +310,7 @@ impl StudyConfig {
         c.high_level_restarts = 1;
         c.coil_restarts.clear();
         c.noise_injection.clear();
+        c.switched_demonstrations.clear();
         // The timid expert creeps by switching between braking and accelerating along the edge
         // of its creep window; from 100 demonstrations the network learns the median, keeps
         // accelerating, and meets the crossing car every time. Letting the learned modes drive

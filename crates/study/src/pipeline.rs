@@ -514,19 +514,19 @@ impl ScenarioRun<'_> {
         Ok(())
     }
 
-    /// Collects every mode's expert demonstrations (and noise-injected ones).
+    /// Collects every mode's expert demonstrations (and the noise-injected and switched ones).
     fn collect_stage(
         &mut self,
         s: &Arc<Scenario>,
         files: &[PathBuf],
-        noisy_files: &[PathBuf],
-        noise: Option<f64>,
+        extra: &Demonstrations<'_>,
         modes: &[String],
         last_file: Option<&Path>,
     ) -> Result<(), StudyError> {
+        let (noisy_files, noise) = (extra.noisy, extra.noise);
         self.stage(Stage::Collect, last_file, |me| {
             let n = me.config.demonstrations(s.name());
-            let k = (files.len() + noisy_files.len()) as f64;
+            let k = (files.len() + noisy_files.len() + extra.switched.len()) as f64;
             for (i, f) in files.iter().enumerate() {
                 let seed = me
                     .config
@@ -559,6 +559,27 @@ impl ScenarioRun<'_> {
                     format!("{} × {n} noise-injected episodes", i + 1),
                 ));
             }
+            // Switched demonstrations: the experts switched at random drive, mode i's labels.
+            let done = files.len() + noisy_files.len();
+            for (i, f) in extra.switched.iter().enumerate() {
+                let make = || {
+                    s.named_policy("random-mode")
+                        .expect("every scenario has random-mode")
+                };
+                let driver = Driver {
+                    name: format!("random-mode:{}", modes[i]),
+                    make: &make,
+                };
+                let seed = me
+                    .config
+                    .seed_of(Purpose::SwitchedDemonstrations, s.name(), i as u64);
+                let cfg = CollectConfig::new(i, seed, n);
+                collect(s, &cfg, Some(&driver), f, &|_| {})?;
+                (me.on_event)(StudyEvent::Progress(
+                    (done + i + 1) as f64 / k,
+                    format!("{} × {n} switched episodes", i + 1),
+                ));
+            }
             Ok(())
         })
     }
@@ -589,22 +610,37 @@ impl ScenarioRun<'_> {
                 .collect(),
             None => Vec::new(),
         };
-        let last_file = noisy_files.last().or(files.last()).cloned();
+        let switched_files: Vec<PathBuf> = if human.is_none() && self.config.switched(s.name()) {
+            modes
+                .iter()
+                .map(|m| data.join(format!("switched-{m}.parquet")))
+                .collect()
+        } else {
+            Vec::new()
+        };
+        let extra = Demonstrations {
+            noisy: &noisy_files,
+            noise,
+            switched: &switched_files,
+        };
+        let last_file = switched_files
+            .last()
+            .or(noisy_files.last())
+            .or(files.last())
+            .cloned();
         if let Some(h) = &human {
             // Nothing to collect: the given files are checked to be the recorded ones.
             self.stage(Stage::Collect, None, |_| crate::human::check_given(h))?;
         } else {
-            self.collect_stage(
-                &s,
-                &files,
-                &noisy_files,
-                noise,
-                &modes,
-                last_file.as_deref(),
-            )?;
+            self.collect_stage(&s, &files, &extra, &modes, last_file.as_deref())?;
         }
-        // The CoIL network learns from both sets; the plain IL baseline stays the paper's.
-        let coil_files: Vec<PathBuf> = files.iter().chain(&noisy_files).cloned().collect();
+        // The CoIL network learns from every set; the plain IL baseline stays the paper's.
+        let coil_files: Vec<PathBuf> = files
+            .iter()
+            .chain(&noisy_files)
+            .chain(&switched_files)
+            .cloned()
+            .collect();
         let rounds = self.config.rounds(s.name());
         if is_camera(&s) && self.config.coil_restarts(s.name()) > 1 {
             return Err(StudyError::Output(format!(
@@ -949,4 +985,14 @@ pub(crate) fn summaries(results: &[MethodResult]) -> serde_json::Map<String, ser
             )
         })
         .collect()
+}
+
+/// The demonstrations a scenario's CoIL network learns from beside its experts' own.
+struct Demonstrations<'a> {
+    /// Noise-injected ones, a file per mode (none without noise injection).
+    noisy: &'a [PathBuf],
+    /// Their steering noise.
+    noise: Option<f64>,
+    /// Switched ones, a file per mode (none without).
+    switched: &'a [PathBuf],
 }

@@ -3,12 +3,14 @@
 use crate::commands::run::load_scenario;
 use crate::user_bail;
 use anyhow::Result;
+use nearmiss_scenarios::Scenario;
 use nearmiss_study::claims::Verdict;
 use nearmiss_study::many::{run_seeds, seed_dir, SeedsSummary};
 use nearmiss_study::pipeline::{stage_count, StudyOutcome};
 use nearmiss_study::report::{mode_checks, verdict_mark};
 use nearmiss_study::{run_study, StudyConfig, StudyEvent, CAMERA_SCENARIOS, PAPER_SCENARIOS};
 use std::path::PathBuf;
+use std::sync::Arc;
 
 /// Flags of `nearmiss reproduce`.
 #[derive(clap::Args)]
@@ -61,9 +63,41 @@ pub struct Args {
     /// `MODE-PERSON.parquet` (repeatable). Such a scenario gets no noise injection or DAgger.
     #[arg(long, value_name = "SCENARIO=DIR")]
     human_demonstrations: Vec<String>,
+    /// Noise-injected demonstrations (DART) for SCENARIO: each expert also drives with
+    /// steering errors of this standard deviation (radians) while the clean expert labels
+    /// every state; 0 turns the preset's off (repeatable; e.g. wrong-direction=0.02).
+    #[arg(long, value_name = "SCENARIO=SIGMA")]
+    noise_injection: Vec<String>,
+    /// DAgger rounds for SCENARIO after the first CoIL training; 0 turns the preset's off
+    /// (repeatable; e.g. merge=2).
+    #[arg(long, value_name = "SCENARIO=ROUNDS")]
+    dagger_rounds: Vec<String>,
+    /// Switched demonstrations for SCENARIO (on or off): each mode's expert also labels
+    /// episodes driven by the experts switched at random, the states H-ReIL hands a mode
+    /// (repeatable; e.g. wrong-direction=off).
+    #[arg(long, value_name = "SCENARIO=on|off")]
+    switched_demonstrations: Vec<String>,
     /// No progress display.
     #[arg(long)]
     quiet: bool,
+}
+
+/// `SCENARIO=VALUE` of a per-scenario flag, for a scenario the study runs (a built-in name or
+/// a file of `--scenarios`): the scenario and the value. The study's per-scenario settings are
+/// keyed by the scenario's own name, which for a file is the one inside it.
+fn scenario_value<'a>(
+    config: &StudyConfig,
+    flag: &str,
+    given: &'a str,
+    example: &str,
+) -> Result<(Arc<Scenario>, &'a str)> {
+    let Some((name, value)) = given.split_once('=') else {
+        user_bail!("{flag} {given:?}: expected SCENARIO=VALUE, e.g. {example}");
+    };
+    if !config.scenarios.iter().any(|s| s == name) {
+        user_bail!("{flag} {name}: the study does not run {name} (--scenarios)");
+    }
+    Ok((load_scenario(name)?, value))
 }
 
 /// Runs the command.
@@ -104,19 +138,60 @@ pub fn run(args: Args) -> Result<()> {
             t.samples_per_epoch = n;
         }
     }
-    for given in &args.human_demonstrations {
-        let Some((name, dir)) = given.split_once('=') else {
-            user_bail!("--human-demonstrations {given:?}: expected SCENARIO=DIR, e.g. merge=human-demonstrations");
-        };
-        if !config.scenarios.iter().any(|s| s == name) {
-            user_bail!(
-                "--human-demonstrations {name}: the study does not run {name} (--scenarios)"
-            );
+    for given in &args.noise_injection {
+        let (scenario, sigma) = scenario_value(&config, "--noise-injection", given, "merge=0.02")?;
+        let name = scenario.name();
+        match sigma.parse::<f64>() {
+            Ok(0.0) => {
+                config.noise_injection.remove(name);
+            }
+            Ok(v) if v.is_finite() && v > 0.0 && v <= 0.5 => {
+                config.noise_injection.insert(name.to_string(), v);
+            }
+            _ => user_bail!(
+                "--noise-injection {given:?}: the steering noise must be a number of radians in [0, 0.5]"
+            ),
         }
-        let scenario = load_scenario(name)?;
+    }
+    for given in &args.dagger_rounds {
+        let (scenario, rounds) = scenario_value(&config, "--dagger-rounds", given, "merge=2")?;
+        let name = scenario.name();
+        match rounds.parse::<u32>() {
+            Ok(0) => {
+                config.dagger_rounds.remove(name);
+            }
+            Ok(k) if k <= 10 => {
+                config.dagger_rounds.insert(name.to_string(), k);
+            }
+            _ => user_bail!("--dagger-rounds {given:?}: the rounds must be an integer in 0..=10"),
+        }
+    }
+    for given in &args.switched_demonstrations {
+        let (scenario, on) = scenario_value(
+            &config,
+            "--switched-demonstrations",
+            given,
+            "wrong-direction=on",
+        )?;
+        let name = scenario.name().to_string();
+        match on {
+            "on" => config.switched_demonstrations.insert(name),
+            "off" => config.switched_demonstrations.remove(&name),
+            _ => user_bail!("--switched-demonstrations {given:?}: expected on or off"),
+        };
+    }
+    for given in &args.human_demonstrations {
+        let (scenario, dir) = scenario_value(
+            &config,
+            "--human-demonstrations",
+            given,
+            "merge=human-demonstrations",
+        )?;
+        let name = scenario.name();
         let files = nearmiss_study::human::human_files(&scenario, std::path::Path::new(dir))?;
         config.noise_injection.remove(name);
         config.dagger_rounds.remove(name);
+        config.switched_demonstrations.remove(name);
         config.human_demonstrations.insert(name.to_string(), files);
     }
     if config.demonstrations_per_mode < 64
