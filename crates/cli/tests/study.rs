@@ -6,6 +6,20 @@ use std::process::Output;
 mod common;
 use common::{nearmiss, stderr};
 
+fn json(p: &Path) -> serde_json::Value {
+    serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
+}
+
+/// The data files a model in `out/SCENARIO/models/MODEL` was trained on.
+fn trained_on(out: &Path, scenario: &str, model: &str) -> Vec<String> {
+    json(&out.join(format!("{scenario}/models/{model}/model.json")))["data"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|f| f["path"].as_str().unwrap().to_string())
+        .collect()
+}
+
 fn tiny(out: &Path, seed: &str, extra: &[&str]) -> Output {
     let mut args = vec![
         "reproduce",
@@ -320,24 +334,16 @@ fn merge_trains_its_coil_network_on_noise_injected_demonstrations_too() {
         out.to_str().unwrap(),
     ]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let json = |p: &Path| -> serde_json::Value {
-        serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
-    };
     let data = out.join("merge/data");
     for mode in ["aggressive", "timid"] {
         let side = json(&data.join(format!("noisy-{mode}.parquet.json")));
         assert_eq!(side["driver"], format!("noisy:0.02:{mode}"), "{side}");
         assert_eq!(side["episodes"], 64, "{side}");
     }
-    let files = |model: &str| -> Vec<String> {
-        json(&out.join(format!("merge/models/{model}/model.json")))["data"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|f| f["path"].as_str().unwrap().to_string())
-            .collect()
-    };
-    let (coil, il) = (files("coil"), files("il"));
+    let (coil, il) = (
+        trained_on(&out, "merge", "coil"),
+        trained_on(&out, "merge", "il"),
+    );
     assert_eq!(coil.len(), 4, "{coil:?}");
     assert!(
         coil.iter().filter(|p| p.contains("noisy-")).count() == 2,
@@ -505,23 +511,15 @@ fn switched_demonstrations_join_the_coil_networks_data() {
     let _ = std::fs::remove_dir_all(&out);
     let o = tiny(&out, "5", &["--switched-demonstrations", "halting-car=on"]);
     assert!(o.status.success(), "{}", stderr(&o));
-    let json = |p: &Path| -> serde_json::Value {
-        serde_json::from_slice(&std::fs::read(p).unwrap()).unwrap()
-    };
     for mode in ["aggressive", "timid"] {
         let side = json(&out.join(format!("halting-car/data/switched-{mode}.parquet.json")));
         assert_eq!(side["driver"], format!("random-mode:{mode}"), "{side}");
         assert_eq!(side["episodes"], 64, "{side}");
     }
-    let files = |model: &str| -> Vec<String> {
-        json(&out.join(format!("halting-car/models/{model}/model.json")))["data"]
-            .as_array()
-            .unwrap()
-            .iter()
-            .map(|f| f["path"].as_str().unwrap().to_string())
-            .collect()
-    };
-    let (coil, il) = (files("coil"), files("il"));
+    let (coil, il) = (
+        trained_on(&out, "halting-car", "coil"),
+        trained_on(&out, "halting-car", "il"),
+    );
     assert_eq!(coil.len(), 4, "{coil:?}");
     assert_eq!(
         coil.iter()

@@ -523,62 +523,59 @@ impl ScenarioRun<'_> {
         modes: &[String],
         last_file: Option<&Path>,
     ) -> Result<(), StudyError> {
-        let (noisy_files, noise) = (extra.noisy, extra.noise);
+        // Who drives each set; mode i's expert labels every state of mode i's file.
+        enum Drive {
+            Expert,
+            // Noise injection: the expert drives with steering errors.
+            Noisy(f64),
+            // The experts, switched at random every t_s.
+            Switched,
+        }
+        let noisy = Drive::Noisy(extra.noise.unwrap_or(0.0));
+        let sets = [
+            (files, Purpose::Demonstrations, Drive::Expert, "episodes"),
+            (
+                extra.noisy,
+                Purpose::NoisyDemonstrations,
+                noisy,
+                "noise-injected episodes",
+            ),
+            (
+                extra.switched,
+                Purpose::SwitchedDemonstrations,
+                Drive::Switched,
+                "switched episodes",
+            ),
+        ];
         self.stage(Stage::Collect, last_file, |me| {
             let n = me.config.demonstrations(s.name());
-            let k = (files.len() + noisy_files.len() + extra.switched.len()) as f64;
-            for (i, f) in files.iter().enumerate() {
-                let seed = me
-                    .config
-                    .seed_of(Purpose::Demonstrations, s.name(), i as u64);
-                let cfg = CollectConfig::new(i, seed, n);
-                collect(s, &cfg, None, f, &|_| {})?;
-                (me.on_event)(StudyEvent::Progress(
-                    (i + 1) as f64 / k,
-                    format!("{} × {n} episodes", i + 1),
-                ));
-            }
-            // Noise injection: the expert drives with steering errors, the clean expert labels.
-            for (i, f) in noisy_files.iter().enumerate() {
-                let sd = noise.unwrap_or(0.0);
-                let make = || {
-                    Box::new(ActionNoise::new(s.expert(i), sd, 0.0))
-                        as Box<dyn nearmiss_scenarios::Policy>
-                };
-                let driver = Driver {
-                    name: format!("noisy:{sd}:{}", modes[i]),
-                    make: &make,
-                };
-                let seed = me
-                    .config
-                    .seed_of(Purpose::NoisyDemonstrations, s.name(), i as u64);
-                let cfg = CollectConfig::new(i, seed, n);
-                collect(s, &cfg, Some(&driver), f, &|_| {})?;
-                (me.on_event)(StudyEvent::Progress(
-                    (files.len() + i + 1) as f64 / k,
-                    format!("{} × {n} noise-injected episodes", i + 1),
-                ));
-            }
-            // Switched demonstrations: the experts switched at random drive, mode i's labels.
-            let done = files.len() + noisy_files.len();
-            for (i, f) in extra.switched.iter().enumerate() {
-                let make = || {
-                    s.named_policy("random-mode")
-                        .expect("every scenario has random-mode")
-                };
-                let driver = Driver {
-                    name: format!("random-mode:{}", modes[i]),
-                    make: &make,
-                };
-                let seed = me
-                    .config
-                    .seed_of(Purpose::SwitchedDemonstrations, s.name(), i as u64);
-                let cfg = CollectConfig::new(i, seed, n);
-                collect(s, &cfg, Some(&driver), f, &|_| {})?;
-                (me.on_event)(StudyEvent::Progress(
-                    (done + i + 1) as f64 / k,
-                    format!("{} × {n} switched episodes", i + 1),
-                ));
+            let k = sets.iter().map(|set| set.0.len()).sum::<usize>() as f64;
+            let mut done = 0;
+            for (set_files, purpose, drive, what) in &sets {
+                for (i, f) in set_files.iter().enumerate() {
+                    let make = || -> Box<dyn nearmiss_scenarios::Policy> {
+                        match drive {
+                            Drive::Noisy(sd) => Box::new(ActionNoise::new(s.expert(i), *sd, 0.0)),
+                            Drive::Switched | Drive::Expert => s
+                                .named_policy("random-mode")
+                                .expect("every scenario has random-mode"),
+                        }
+                    };
+                    let driver = match drive {
+                        Drive::Expert => None,
+                        Drive::Noisy(sd) => Some(format!("noisy:{sd}:{}", modes[i])),
+                        Drive::Switched => Some(format!("random-mode:{}", modes[i])),
+                    }
+                    .map(|name| Driver { name, make: &make });
+                    let seed = me.config.seed_of(*purpose, s.name(), i as u64);
+                    let cfg = CollectConfig::new(i, seed, n);
+                    collect(s, &cfg, driver.as_ref(), f, &|_| {})?;
+                    done += 1;
+                    (me.on_event)(StudyEvent::Progress(
+                        done as f64 / k,
+                        format!("{} × {n} {what}", i + 1),
+                    ));
+                }
             }
             Ok(())
         })
