@@ -16,6 +16,7 @@ pub mod many;
 pub mod modes;
 pub mod pipeline;
 pub mod report;
+mod trainers;
 
 pub use config::{StudyConfig, CAMERA_SCENARIOS, METHODS, PAPER_SCENARIOS};
 pub use pipeline::{run_study, Stage, StudyError, StudyEvent, StudyOutcome};

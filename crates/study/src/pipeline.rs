@@ -23,6 +23,7 @@ use crate::figures::draw_figures;
 use crate::imitation::{train_camera_low_level, train_low_level, ImitationError};
 use crate::modes::{check_modes, ModeCheck, COLLISION_BOUND, TIME_BOUND};
 use crate::report::{write_report, write_results};
+use crate::trainers::{Job, Trainers};
 use nearmiss_demos::{collect, CollectConfig, Driver};
 use nearmiss_hreil::camera_high_level::train_camera_high_level;
 use nearmiss_hreil::camera_model::{is_camera_model, CameraModel};
@@ -32,7 +33,7 @@ use nearmiss_hreil::evaluation::{
 use nearmiss_hreil::high_level_policy::{run_paths, train_high_level, HighLevelModelError};
 use nearmiss_hreil::low_level::{LowLevelModel, ModelError};
 use nearmiss_learn::camera_imitation::CameraLayers;
-use nearmiss_learn::LearnError;
+use nearmiss_learn::{LearnError, TrainConfig};
 use nearmiss_scenarios::policy::ActionNoise;
 use nearmiss_scenarios::seeds::Purpose;
 use nearmiss_scenarios::{Scenario, SettingChoice, SpecError};
@@ -408,8 +409,8 @@ impl ScenarioRun<'_> {
         })
     }
 
-    /// Trains CoIL restarts `0..restarts` of round `round` on `files` into `candidate(k)`; a
-    /// resumed study keeps the finished ones and resumes the one in progress.
+    /// Trains CoIL restarts `0..restarts` of round `round` on `files` into `candidate(k)`, side
+    /// by side; a resumed study keeps the finished ones and resumes the ones in progress.
     fn train_candidates(
         &mut self,
         files: &[PathBuf],
@@ -418,27 +419,24 @@ impl ScenarioRun<'_> {
         candidate: &dyn Fn(u32) -> PathBuf,
     ) -> Result<(), StudyError> {
         let s = Arc::clone(self.scenario);
-        for k in 0..restarts {
-            let dir = candidate(k);
-            if self.resume && dir.join("model.json").exists() {
-                continue;
-            }
-            let training = self.config.coil_restart(s.name(), round, k);
-            let epochs = training.max_epochs as f64;
-            let resume = self.resume && dir.join("checkpoints").join("checkpoint.json").exists();
-            let on_event = &mut *self.on_event;
-            train_low_level(&s, files, &dir, false, &training, resume, |p| {
-                if let nearmiss_learn::Progress::Epoch(e, v) = p {
-                    on_event(StudyEvent::Progress(
-                        (f64::from(k) + e as f64 / epochs) / f64::from(restarts),
-                        format!(
-                            "run {}/{restarts} · epoch {e} · validation L1 {v:.4}",
-                            k + 1
-                        ),
-                    ));
-                }
-            })?;
-        }
+        let jobs: Vec<Job> = (0..restarts)
+            .map(|k| {
+                let training = self.config.coil_restart(s.name(), round, k);
+                Job::new(files, candidate(k), false, training, self.resume)
+            })
+            .collect();
+        let epochs = jobs.first().map_or(1.0, |j| j.config.max_epochs as f64);
+        let all: Vec<usize> = (0..jobs.len()).collect();
+        let on_event = &mut *self.on_event;
+        Trainers::start(s, jobs).wait(&all, |k, e, v| {
+            on_event(StudyEvent::Progress(
+                (k as f64 + e as f64 / epochs) / f64::from(restarts),
+                format!(
+                    "run {}/{restarts} · epoch {e} · validation L1 {v:.4}",
+                    k + 1
+                ),
+            ));
+        })?;
         Ok(())
     }
 
@@ -658,12 +656,58 @@ impl ScenarioRun<'_> {
         // configured; the selection stage keeps one of them as `coil`.
         let restarts = self.config.coil_restarts(s.name());
         let candidate = |k: u32| models_dir.join(format!("coil-run{k}"));
-        if rounds == 0 && restarts > 1 {
-            self.stage(Stage::TrainCoil, Some(&coil.join("model.json")), |me| {
-                me.train_candidates(&coil_files, 0, restarts, &candidate)
-            })?;
+        // A state scenario's networks train side by side (trainers.rs): job 0 is the plain IL
+        // baseline, jobs 1.. CoIL's first round (its restarts where there is no DAgger).
+        let first: Vec<(PathBuf, TrainConfig)> = if rounds == 0 && restarts > 1 {
+            (0..restarts)
+                .map(|k| (candidate(k), self.config.coil_restart(s.name(), 0, k)))
+                .collect()
         } else {
-            self.train_network(Stage::TrainCoil, &coil_files, &round_dir(0), false)?;
+            vec![(round_dir(0), self.config.coil_training(s.name(), 0))]
+        };
+        let first_marker = if rounds == 0 && restarts > 1 {
+            coil.join("model.json")
+        } else {
+            round_dir(0).join("model.json")
+        };
+        let mut trainers = (!is_camera(&s)).then(|| {
+            let il_job = Job::new(
+                &files,
+                il.clone(),
+                true,
+                self.config.il_training(s.name()),
+                self.resume,
+            );
+            let coil_jobs = first.iter().map(|(dir, cfg)| {
+                Job::new(&coil_files, dir.clone(), false, cfg.clone(), self.resume)
+            });
+            Trainers::start(
+                Arc::clone(&s),
+                std::iter::once(il_job).chain(coil_jobs).collect(),
+            )
+        });
+        match &mut trainers {
+            Some(t) => self.stage(Stage::TrainCoil, Some(&first_marker), |me| {
+                let n = first.len();
+                let epochs = first[0].1.max_epochs as f64;
+                let coil_jobs: Vec<usize> = (1..=n).collect();
+                t.wait(&coil_jobs, |job, e, v| {
+                    if job == 0 {
+                        return;
+                    }
+                    let run = if n > 1 {
+                        format!("run {job}/{n} · ")
+                    } else {
+                        String::new()
+                    };
+                    (me.on_event)(StudyEvent::Progress(
+                        ((job - 1) as f64 + e as f64 / epochs) / n as f64,
+                        format!("{run}epoch {e} · validation L1 {v:.4}"),
+                    ));
+                })?;
+                Ok(())
+            })?,
+            None => self.train_network(Stage::TrainCoil, &coil_files, &round_dir(0), false)?,
         }
         if rounds > 0 {
             self.stage(Stage::Dagger, Some(&coil.join("model.json")), |me| {
@@ -717,7 +761,30 @@ impl ScenarioRun<'_> {
                 me.select_coil(restarts, &candidate, &coil, &models_dir)
             })?;
         }
-        self.train_network(Stage::TrainIl, &files, &il, true)?;
+        match &mut trainers {
+            Some(t) => self.stage(Stage::TrainIl, Some(&il.join("model.json")), |me| {
+                let epochs = me.config.il_training(s.name()).max_epochs as f64;
+                let mut seen = false;
+                let done = t.wait(&[0], |job, e, v| {
+                    if job == 0 {
+                        seen = true;
+                        (me.on_event)(StudyEvent::Progress(
+                            e as f64 / epochs,
+                            format!("epoch {e} · validation L1 {v:.4}"),
+                        ));
+                    }
+                })?;
+                if !seen {
+                    (me.on_event)(StudyEvent::Progress(
+                        1.0,
+                        format!("trained beside CoIL in {:.1} s", done[0].seconds),
+                    ));
+                }
+                Ok(())
+            })?,
+            None => self.train_network(Stage::TrainIl, &files, &il, true)?,
+        }
+        drop(trainers);
         let marker = hreil.join("model.json");
         self.stage(Stage::TrainHl, Some(&marker), |me| {
             // PPO from `restarts` initialisations (the `ppo[k]` streams); the run with the best
