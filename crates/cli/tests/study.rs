@@ -475,6 +475,8 @@ fn per_scenario_flags_refuse_what_they_cannot_use() {
         ),
         ("--dagger-rounds", "halting-car=1.5", "integer in 0..=10"),
         ("--dagger-rounds", "halting-car=11", "integer in 0..=10"),
+        ("--coil-restarts", "halting-car=0", "integer in 1..=10"),
+        ("--coil-restarts", "halting-car=11", "integer in 1..=10"),
         (
             "--switched-demonstrations",
             "halting-car=yes",
@@ -509,8 +511,23 @@ fn per_scenario_flags_refuse_what_they_cannot_use() {
 fn switched_demonstrations_join_the_coil_networks_data() {
     let out = std::env::temp_dir().join(format!("nearmiss-study-switched-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&out);
-    let o = tiny(&out, "5", &["--switched-demonstrations", "halting-car=on"]);
+    let o = tiny(
+        &out,
+        "5",
+        &[
+            "--switched-demonstrations",
+            "halting-car=on",
+            "--coil-restarts",
+            "halting-car=2",
+        ],
+    );
     assert!(o.status.success(), "{}", stderr(&o));
+    let selection = json(&out.join("halting-car/models/coil-selection.json"));
+    assert_eq!(
+        selection["runs"].as_array().unwrap().len(),
+        2,
+        "{selection}"
+    );
     for mode in ["aggressive", "timid"] {
         let side = json(&out.join(format!("halting-car/data/switched-{mode}.parquet.json")));
         assert_eq!(side["driver"], format!("random-mode:{mode}"), "{side}");

@@ -228,8 +228,13 @@ impl StudyConfig {
     /// stayed within 2 points at every seed tried. Merge gets 10,000 and a higher peak rate.
     /// Wrong Direction's CoIL network also learns from switched demonstrations: without them
     /// its learned timid mode collided in 2.0–2.7 % of difficult episodes at three tuning
-    /// seeds (expert 0.2–0.4 %), with them as often as its expert. Unprotected Turn's PPO
-    /// gets 1,000,000 steps, as Merge's: at 200,000 H-ReIL was slower and collided more.
+    /// seeds (expert 0.2–0.4 %), with them as often as its expert; Cross Traffic's too (its
+    /// H-ReIL then earned −23.9 and −24.8 where it earned −28.0 and −29.4 at two tuning seeds).
+    /// Unprotected Turn's PPO gets 1,000,000 steps, as Merge's: at 200,000 H-ReIL was slower
+    /// and collided more. Cross Traffic, Unprotected Turn and Merge train three CoIL networks
+    /// and keep the one whose modes drive closest to their experts: with one, Cross Traffic's
+    /// timid mode (+6 points) and Unprotected Turn's aggressive one (+12 and +14 points) fell
+    /// outside the bounds at two of five fresh seeds each.
     pub fn quick(seed: u64) -> Self {
         let mut high_level = HighLevelConfig::default();
         high_level.ppo.total_timesteps = 200_000;
@@ -265,13 +270,20 @@ impl StudyConfig {
             recorded_episodes: 40,
             dagger_rounds: BTreeMap::new(),
             noise_injection: BTreeMap::from([("merge".to_string(), 0.02)]),
-            switched_demonstrations: BTreeSet::from(["wrong-direction".to_string()]),
+            switched_demonstrations: BTreeSet::from([
+                "cross-traffic".to_string(),
+                "wrong-direction".to_string(),
+            ]),
             high_level_timesteps: BTreeMap::from([
                 ("merge".to_string(), 1_000_000),
                 ("unprotected-turn".to_string(), 1_000_000),
             ]),
             high_level_restarts: 3,
-            coil_restarts: BTreeMap::from([("merge".to_string(), 3)]),
+            coil_restarts: BTreeMap::from([
+                ("cross-traffic".to_string(), 3),
+                ("unprotected-turn".to_string(), 3),
+                ("merge".to_string(), 3),
+            ]),
             human_demonstrations: BTreeMap::new(),
             seeds: BTreeMap::new(),
         }

@@ -16,9 +16,12 @@ use std::sync::{mpsc, Arc, Mutex};
 use std::thread::JoinHandle;
 use std::time::Instant;
 
-/// At most this many networks train at once (each holds its own copy of the data: two keep
-/// the full preset's Merge well inside this machine's memory).
+/// At most this many networks train at once (each holds its own copy of the data).
 const MAX_WORKERS: usize = 2;
+
+/// Bytes a training holds per value of its data: the data set, its normalised copy and what
+/// reading the files holds for a moment.
+const BYTES_PER_VALUE: u64 = 3 * 4;
 
 /// A network to train.
 pub(crate) struct Job {
@@ -34,6 +37,8 @@ pub(crate) struct Job {
     pub resume: bool,
     /// The model exists (a resumed study): nothing to do.
     pub done: bool,
+    /// About how much memory the training holds (from the files' sidecars).
+    pub bytes: u64,
 }
 
 impl Job {
@@ -45,7 +50,13 @@ impl Job {
         config: TrainConfig,
         resume: bool,
     ) -> Self {
+        let values: u64 = files
+            .iter()
+            .filter_map(|f| nearmiss_demos::read_sidecar(f).ok())
+            .map(|sc| sc.rows * (sc.observation.components.len() as u64 + 2))
+            .sum();
         Self {
+            bytes: values * BYTES_PER_VALUE,
             files: files.to_vec(),
             resume: resume && dir.join("checkpoints").join("checkpoint.json").exists(),
             done: resume && dir.join("model.json").exists(),
@@ -91,12 +102,7 @@ impl Trainers {
     /// Starts `jobs` (numbered by their position) on up to two threads, in order.
     pub fn start(scenario: Arc<Scenario>, jobs: Vec<Job>) -> Self {
         let n = jobs.len();
-        let workers = n.min(MAX_WORKERS).min(
-            std::thread::available_parallelism()
-                .map(|p| p.get())
-                .unwrap_or(1)
-                .max(1),
-        );
+        let workers = workers_for(&jobs, available_memory());
         let queue = Arc::new(Mutex::new(
             jobs.into_iter().enumerate().collect::<VecDeque<_>>(),
         ));
@@ -203,6 +209,27 @@ impl Trainers {
     }
 }
 
+/// How many of `jobs` may train at once: up to the cores, and two only where the two largest
+/// fit in half of `available` bytes of memory (unknown: 4 GB), so that the full preset's
+/// Merge (some 50 million rows per network) trains one network at a time on a small machine.
+fn workers_for(jobs: &[Job], available: Option<u64>) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, |p| p.get());
+    let mut sizes: Vec<u64> = jobs.iter().filter(|j| !j.done).map(|j| j.bytes).collect();
+    sizes.sort_unstable_by(|a, b| b.cmp(a));
+    let two: u64 = sizes.iter().take(2).sum();
+    let fits = two <= available.unwrap_or(8 << 30) / 2;
+    let workers = if fits { MAX_WORKERS } else { 1 };
+    workers.min(cores).min(sizes.len()).max(1)
+}
+
+/// `MemAvailable` of /proc/meminfo, bytes (None elsewhere).
+fn available_memory() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/meminfo").ok()?;
+    let line = text.lines().find(|l| l.starts_with("MemAvailable:"))?;
+    let kb: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb * 1024)
+}
+
 impl Drop for Trainers {
     fn drop(&mut self) {
         self.cancel.store(true, Ordering::Relaxed);
@@ -235,6 +262,31 @@ mod tests {
         let mut t = Trainers::start(scenario, jobs);
         assert!(t.wait(&[0, 1, 2], |_, _, _| {}).is_err());
         assert!(!dir.exists());
+    }
+
+    #[test]
+    fn two_train_at_once_only_where_the_memory_holds_them() {
+        let job = |bytes, done| Job {
+            files: Vec::new(),
+            dir: PathBuf::new(),
+            plain: false,
+            config: TrainConfig::default(),
+            resume: false,
+            done,
+            bytes,
+        };
+        let gb = 1u64 << 30;
+        let two = if std::thread::available_parallelism().map_or(1, |p| p.get()) > 1 {
+            2
+        } else {
+            1
+        };
+        let jobs = [job(3 * gb, false), job(2 * gb, false), job(9 * gb, true)];
+        assert_eq!(workers_for(&jobs, Some(10 * gb)), two);
+        assert_eq!(workers_for(&jobs, Some(9 * gb)), 1);
+        assert_eq!(workers_for(&jobs, None), 1);
+        assert_eq!(workers_for(&jobs[1..], None), 1);
+        assert_eq!(workers_for(&jobs[..1], Some(100 * gb)), 1);
     }
 
     #[test]

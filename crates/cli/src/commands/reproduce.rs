@@ -77,6 +77,11 @@ pub struct Args {
     /// (repeatable; e.g. wrong-direction=off).
     #[arg(long, value_name = "SCENARIO=on|off")]
     switched_demonstrations: Vec<String>,
+    /// CoIL networks trained for SCENARIO from different seeds, of which the study keeps the
+    /// one whose learned modes drive closest to their experts on episodes of their own; 1
+    /// trains one (repeatable; e.g. merge=3).
+    #[arg(long, value_name = "SCENARIO=RUNS")]
+    coil_restarts: Vec<String>,
     /// No progress display.
     #[arg(long)]
     quiet: bool,
@@ -164,6 +169,22 @@ pub fn run(args: Args) -> Result<()> {
                 config.dagger_rounds.insert(name.to_string(), k);
             }
             _ => user_bail!("--dagger-rounds {given:?}: the rounds must be an integer in 0..=10"),
+        }
+    }
+    for given in &args.coil_restarts {
+        let (scenario, runs) = scenario_value(&config, "--coil-restarts", given, "merge=3")?;
+        let name = scenario.name();
+        match runs.parse::<u32>() {
+            Ok(1) => {
+                config.coil_restarts.remove(name);
+            }
+            Ok(_) if !scenario.cameras.is_empty() => user_bail!(
+                "--coil-restarts {given:?}: restarts are for state networks; {name} trains a camera network"
+            ),
+            Ok(k) if (2..=10).contains(&k) => {
+                config.coil_restarts.insert(name.to_string(), k);
+            }
+            _ => user_bail!("--coil-restarts {given:?}: the runs must be an integer in 1..=10"),
         }
     }
     for given in &args.switched_demonstrations {
