@@ -351,6 +351,10 @@ impl StudyConfig {
         c.plain_imitation = TrainConfig::default();
         c.high_level.ppo.total_timesteps = 1_000_000;
         c.high_level_timesteps = BTreeMap::from([("merge".to_string(), 2_000_000)]);
+        // Cross Traffic's 80,000-episode modes were within the bounds at both fresh seeds with
+        // one network, and three of its networks (58 million rows each with the switched
+        // demonstrations) would train one at a time: one network there.
+        c.coil_restarts.remove("cross-traffic");
         c
     }
 }
