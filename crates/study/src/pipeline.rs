@@ -656,8 +656,9 @@ impl ScenarioRun<'_> {
         // configured; the selection stage keeps one of them as `coil`.
         let restarts = self.config.coil_restarts(s.name());
         let candidate = |k: u32| models_dir.join(format!("coil-run{k}"));
-        // A state scenario's networks train side by side (trainers.rs): job 0 is the plain IL
-        // baseline, jobs 1.. CoIL's first round (its restarts where there is no DAgger).
+        // A state scenario's networks train side by side (trainers.rs): jobs 0..n are CoIL's
+        // first round (its restarts where there is no DAgger), job n the plain IL baseline (last,
+        // so that where memory allows one at a time the CoIL stage is the one that trains).
         let first: Vec<(PathBuf, TrainConfig)> = if rounds == 0 && restarts > 1 {
             (0..restarts)
                 .map(|k| (candidate(k), self.config.coil_restart(s.name(), 0, k)))
@@ -683,25 +684,25 @@ impl ScenarioRun<'_> {
             });
             Trainers::start(
                 Arc::clone(&s),
-                std::iter::once(il_job).chain(coil_jobs).collect(),
+                coil_jobs.chain(std::iter::once(il_job)).collect(),
             )
         });
         match &mut trainers {
             Some(t) => self.stage(Stage::TrainCoil, Some(&first_marker), |me| {
                 let n = first.len();
                 let epochs = first[0].1.max_epochs as f64;
-                let coil_jobs: Vec<usize> = (1..=n).collect();
+                let coil_jobs: Vec<usize> = (0..n).collect();
                 t.wait(&coil_jobs, |job, e, v| {
-                    if job == 0 {
+                    if job == n {
                         return;
                     }
                     let run = if n > 1 {
-                        format!("run {job}/{n} · ")
+                        format!("run {}/{n} · ", job + 1)
                     } else {
                         String::new()
                     };
                     (me.on_event)(StudyEvent::Progress(
-                        ((job - 1) as f64 + e as f64 / epochs) / n as f64,
+                        (job as f64 + e as f64 / epochs) / n as f64,
                         format!("{run}epoch {e} · validation L1 {v:.4}"),
                     ));
                 })?;
@@ -764,9 +765,9 @@ impl ScenarioRun<'_> {
         match &mut trainers {
             Some(t) => self.stage(Stage::TrainIl, Some(&il.join("model.json")), |me| {
                 let epochs = me.config.il_training(s.name()).max_epochs as f64;
-                let mut seen = false;
-                let done = t.wait(&[0], |job, e, v| {
-                    if job == 0 {
+                let (plain, mut seen) = (first.len(), false);
+                let done = t.wait(&[plain], |job, e, v| {
+                    if job == plain {
                         seen = true;
                         (me.on_event)(StudyEvent::Progress(
                             e as f64 / epochs,
