@@ -429,13 +429,7 @@ impl ScenarioRun<'_> {
         let all: Vec<usize> = (0..jobs.len()).collect();
         let on_event = &mut *self.on_event;
         Trainers::start(s, jobs).wait(&all, |k, e, v| {
-            on_event(StudyEvent::Progress(
-                (k as f64 + e as f64 / epochs) / f64::from(restarts),
-                format!(
-                    "run {}/{restarts} · epoch {e} · validation L1 {v:.4}",
-                    k + 1
-                ),
-            ));
+            on_event(run_progress(k, restarts as usize, e, epochs, v));
         })?;
         Ok(())
     }
@@ -666,7 +660,7 @@ impl ScenarioRun<'_> {
         } else {
             vec![(round_dir(0), self.config.coil_training(s.name(), 0))]
         };
-        let first_marker = if rounds == 0 && restarts > 1 {
+        let first_marker = if first.len() > 1 {
             coil.join("model.json")
         } else {
             round_dir(0).join("model.json")
@@ -693,18 +687,9 @@ impl ScenarioRun<'_> {
                 let epochs = first[0].1.max_epochs as f64;
                 let coil_jobs: Vec<usize> = (0..n).collect();
                 t.wait(&coil_jobs, |job, e, v| {
-                    if job == n {
-                        return;
+                    if job < n {
+                        (me.on_event)(run_progress(job, n, e, epochs, v));
                     }
-                    let run = if n > 1 {
-                        format!("run {}/{n} · ", job + 1)
-                    } else {
-                        String::new()
-                    };
-                    (me.on_event)(StudyEvent::Progress(
-                        (job as f64 + e as f64 / epochs) / n as f64,
-                        format!("{run}epoch {e} · validation L1 {v:.4}"),
-                    ));
                 })?;
                 Ok(())
             })?,
@@ -947,6 +932,19 @@ impl RoundModel {
 
 /// Whether `scenario` is seen through cameras: its networks are then the camera networks
 /// (docs/camera.md), and H-ReIL's high level reads their features.
+/// Progress of epoch `epoch` of network `run` of `runs` trained side by side.
+fn run_progress(run: usize, runs: usize, epoch: usize, epochs: f64, loss: f64) -> StudyEvent {
+    let label = if runs > 1 {
+        format!("run {}/{runs} · ", run + 1)
+    } else {
+        String::new()
+    };
+    StudyEvent::Progress(
+        (run as f64 + epoch as f64 / epochs) / runs as f64,
+        format!("{label}epoch {epoch} · validation L1 {loss:.4}"),
+    )
+}
+
 fn is_camera(scenario: &Scenario) -> bool {
     !scenario.cameras.is_empty()
 }
