@@ -14,6 +14,8 @@ pub const MAX_EPISODES: u64 = 10_000_000;
 pub const MAX_EPOCHS: usize = 100_000;
 /// Training samples per epoch.
 pub const MAX_SAMPLES_PER_EPOCH: usize = 100_000_000;
+/// How many times as often a keyframe is drawn as another training sample.
+pub const MAX_KEYFRAME_WEIGHT: usize = 1_000;
 /// Minibatch size.
 pub const MAX_BATCH_SIZE: usize = 65_536;
 /// Width of a hidden layer (the paper's networks: 64–256).
@@ -69,6 +71,8 @@ integer_flags! {
     patience: usize = 1, MAX_EPOCHS, "epochs";
     /// `--samples-per-epoch`: 1 to [`MAX_SAMPLES_PER_EPOCH`].
     samples_per_epoch: usize = 1, MAX_SAMPLES_PER_EPOCH, "samples";
+    /// `--keyframe-weight`: 1 to [`MAX_KEYFRAME_WEIGHT`].
+    keyframe_weight: usize = 1, MAX_KEYFRAME_WEIGHT, "times";
     /// `--batch-size`: 1 to [`MAX_BATCH_SIZE`].
     batch_size: usize = 1, MAX_BATCH_SIZE, "samples";
     /// `--trunk-hidden`, `--branch-hidden`: 1 to [`MAX_HIDDEN_WIDTH`].

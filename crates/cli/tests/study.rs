@@ -477,6 +477,13 @@ fn per_scenario_flags_refuse_what_they_cannot_use() {
         ("--dagger-rounds", "halting-car=11", "integer in 0..=10"),
         ("--coil-restarts", "halting-car=0", "integer in 1..=10"),
         ("--coil-restarts", "halting-car=11", "integer in 1..=10"),
+        ("--keyframe-weight", "halting-car=0", "integer in 1..=1000"),
+        (
+            "--keyframe-weight",
+            "halting-car=many",
+            "integer in 1..=1000",
+        ),
+        ("--keyframe-weight", "merge=10", "does not run merge"),
         (
             "--switched-demonstrations",
             "halting-car=yes",
@@ -519,6 +526,8 @@ fn switched_demonstrations_join_the_coil_networks_data() {
             "halting-car=on",
             "--coil-restarts",
             "halting-car=2",
+            "--keyframe-weight",
+            "halting-car=5",
         ],
     );
     assert!(o.status.success(), "{}", stderr(&o));

@@ -561,6 +561,7 @@ pub(crate) mod tests {
                 y: (0..n).flat_map(|i| [0.0, (i % 3) as f32 - 1.0]).collect(),
                 branch: (0..n).map(|i| (i % 2) as u8).collect(),
                 group: (0..n).map(|i| (i / 2) as u64).collect(),
+                keyframe: Vec::new(),
             },
             pixels: images.iter().map(|s| vec![0u8; n * s.len()]).collect(),
             images,

@@ -8,8 +8,8 @@ use crate::camera_network::{
 use crate::checkpoint::{self, Checkpoint};
 use crate::error::LearnError;
 use crate::imitation::{
-    epoch_order, fingerprint, learning_rate, split, Checkpointing, Dataset, EpochLog, Heads,
-    Normalizer, Progress, Split, TrainConfig,
+    epoch_order, fingerprint, learning_rate, split, weighted_rows, Checkpointing, Dataset,
+    EpochLog, Heads, Normalizer, Progress, Split, TrainConfig,
 };
 use crate::network::branched_l1_loss;
 use burn::optim::{AdamConfig, GradientsParams};
@@ -225,7 +225,7 @@ pub fn train_camera(
     let provenance = match checkpoints.dir {
         Some(_) => {
             let mut p = checkpoints.provenance.cloned().unwrap_or_default();
-            p.push("training data", fingerprint(&data.state));
+            p.push("training data", fingerprint(&data.state, config));
             p.push("images", images_fingerprint(data));
             p
         }
@@ -240,6 +240,7 @@ pub fn train_camera(
     }
     let mut optim = AdamConfig::new().init();
     let ones = Tensor::<2>::ones([1, data.state.outputs], &train_device);
+    let train_rows = weighted_rows(train_rows, &data.state, config)?;
     let per_epoch = config.samples_per_epoch.min(train_rows.len()).max(1);
     let batches = per_epoch.div_ceil(config.batch_size);
     let mut stopped_early = false;
@@ -530,6 +531,7 @@ mod tests {
                 y: (0..samples).map(|_| rng.random_range(-1.0..1.0)).collect(),
                 branch: (0..samples).map(|i| (i % 2) as u8).collect(),
                 group: (0..samples).map(|i| (i / 10) as u64).collect(),
+                keyframe: Vec::new(),
             },
             images: vec![im],
             pixels: vec![(0..samples * im.len())

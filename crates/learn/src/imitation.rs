@@ -33,6 +33,9 @@ pub struct Dataset {
     pub branch: Vec<u8>,
     /// Group of each sample (samples of a group go to the same side of the split).
     pub group: Vec<u64>,
+    /// Whether each sample is a keyframe, drawn `TrainConfig::keyframe_weight` times as often
+    /// as the others (empty: none is).
+    pub keyframe: Vec<bool>,
 }
 
 impl Dataset {
@@ -137,6 +140,11 @@ pub struct TrainConfig {
     /// `learning_rate` to 0 at the end of `max_epochs` (off: constant).
     #[serde(default)]
     pub cosine_lr: bool,
+    /// Draw each keyframe (`Dataset::keyframe`) this many times as often as the other samples
+    /// (off: once). A decision the expert takes on one step of an episode is one sample among
+    /// hundreds, and a network trained on the rest smooths it away (docs/imitation.md).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub keyframe_weight: Option<usize>,
 }
 
 impl Default for TrainConfig {
@@ -156,6 +164,7 @@ impl Default for TrainConfig {
             range_weighted_loss: false,
             output_weights: None,
             cosine_lr: false,
+            keyframe_weight: None,
         }
     }
 }
@@ -315,13 +324,18 @@ pub struct Checkpointing<'a> {
 }
 
 /// The training samples' fingerprint: their number and the SHA-256 of every input, output,
-/// branch and group, in order (other or reordered data files give another).
-pub(crate) fn fingerprint(data: &Dataset) -> String {
+/// branch and group, in order (other or reordered data files give another), and of the
+/// keyframe marks where `config` weights them.
+pub(crate) fn fingerprint(data: &Dataset, config: &TrainConfig) -> String {
     let mut bytes = Vec::with_capacity((data.x.len() + data.y.len()) * 4 + data.len() * 9);
     bytes.extend(data.x.iter().flat_map(|v| v.to_le_bytes()));
     bytes.extend(data.y.iter().flat_map(|v| v.to_le_bytes()));
     bytes.extend(data.branch.iter().copied());
     bytes.extend(data.group.iter().flat_map(|g| g.to_le_bytes()));
+    // Unweighted marks change nothing, so a checkpoint trained without them still resumes.
+    if config.keyframe_weight.is_some_and(|w| w > 1) {
+        bytes.extend(data.keyframe.iter().map(|&k| u8::from(k)));
+    }
     format!(
         "{} samples, sha256 {}",
         data.len(),
@@ -392,7 +406,7 @@ pub fn train(
     let provenance = match checkpoint_dir {
         Some(_) => {
             let mut p = checkpoints.provenance.cloned().unwrap_or_default();
-            p.push("training data", fingerprint(data));
+            p.push("training data", fingerprint(data, config));
             p
         }
         None => checkpoint::Provenance::default(),
@@ -434,6 +448,7 @@ pub fn train(
             .collect(),
     };
     let scale = Tensor::<2>::from_data(TensorData::new(weights, [1, a]), &device);
+    let train_rows = weighted_rows(train_rows, data, config)?;
     let per_epoch = config.samples_per_epoch.min(train_rows.len()).max(1);
     let batches = per_epoch.div_ceil(config.batch_size);
     let mut stopped_early = false;
@@ -536,6 +551,37 @@ pub fn train(
     })
 }
 
+/// The training rows with every keyframe among them repeated to `keyframe_weight` copies in
+/// all, so that an epoch draws it that many times as often as a sample that is not one.
+pub(crate) fn weighted_rows(
+    rows: Vec<usize>,
+    data: &Dataset,
+    config: &TrainConfig,
+) -> Result<Vec<usize>, LearnError> {
+    let weight = match config.keyframe_weight {
+        None | Some(1) => return Ok(rows),
+        Some(0) => {
+            return Err(LearnError::Data(
+                "keyframe_weight must be at least 1".into(),
+            ))
+        }
+        Some(w) => w,
+    };
+    if data.keyframe.len() != data.len() {
+        return Err(LearnError::Data(format!(
+            "keyframe_weight {weight} given, but {} of {} samples are marked as keyframes or not",
+            data.keyframe.len(),
+            data.len()
+        )));
+    }
+    let keyframes: Vec<usize> = rows.iter().copied().filter(|&r| data.keyframe[r]).collect();
+    let mut out = rows;
+    for _ in 1..weight {
+        out.extend_from_slice(&keyframes);
+    }
+    Ok(out)
+}
+
 /// The training rows of epoch `epoch` (1-based), shuffled by a stream of (seed, epoch), the
 /// first `per_epoch` of them.
 pub(crate) fn epoch_order(rows: &[usize], seed: u64, epoch: usize, per_epoch: usize) -> Vec<usize> {
@@ -613,6 +659,51 @@ mod tests {
             ds.group.push((i / 10) as u64);
         }
         ds
+    }
+
+    #[test]
+    fn keyframes_are_drawn_weight_times_as_often() {
+        let mut ds = toy(1000);
+        ds.keyframe = (0..1000).map(|i| i % 50 == 0).collect();
+        let c = TrainConfig {
+            keyframe_weight: Some(10),
+            ..config()
+        };
+        let rows: Vec<usize> = (0..1000).filter(|r| r % 3 != 0).collect();
+        let weighted = weighted_rows(rows.clone(), &ds, &c).unwrap();
+        let order = epoch_order(&weighted, 7, 1, weighted.len());
+        let mut drawn = vec![0usize; 1000];
+        for r in order {
+            drawn[r] += 1;
+        }
+        for (r, &times) in drawn.iter().enumerate() {
+            let expected = match (r % 3 != 0, r % 50 == 0) {
+                (false, _) => 0,
+                (true, true) => 10,
+                (true, false) => 1,
+            };
+            assert_eq!(times, expected, "row {r}");
+        }
+        // Off (or 1): the rows as they are, marked or not.
+        for w in [None, Some(1)] {
+            let c = TrainConfig {
+                keyframe_weight: w,
+                ..config()
+            };
+            assert_eq!(weighted_rows(rows.clone(), &ds, &c).unwrap(), rows);
+        }
+        // A weight of 0, or a weight without marks for every sample, is refused.
+        let zero = TrainConfig {
+            keyframe_weight: Some(0),
+            ..config()
+        };
+        assert!(weighted_rows(rows.clone(), &ds, &zero).is_err());
+        ds.keyframe.pop();
+        assert!(weighted_rows(rows, &ds, &c).is_err());
+        assert!(matches!(
+            fit(&toy(1000), &c, None, false),
+            Err(LearnError::Data(m)) if m.contains("keyframe")
+        ));
     }
 
     fn config() -> TrainConfig {

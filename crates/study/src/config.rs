@@ -28,6 +28,10 @@ pub const CAMERA_SCENARIOS: [&str; 5] = [
 /// The methods compared, in the report's order.
 pub const METHODS: [&str; 5] = ["hreil", "il", "aggressive", "timid", "random"];
 
+/// How many times as often Merge's CoIL networks draw a keyframe as another sample, in both
+/// state presets (docs/imitation.md, "Keyframes").
+pub const MERGE_KEYFRAME_WEIGHT: usize = 10;
+
 /// Everything that decides a study's results.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -245,8 +249,12 @@ impl StudyConfig {
             patience: 20,
             ..TrainConfig::default()
         };
+        // Merge's aggressive expert cuts in on an episode's first step or waits; that decision
+        // is one sample in about 120, and drawn as often as the others it was smoothed into a
+        // partial steer that then carried on into the ado car (docs/imitation.md, "Keyframes").
         let merge = TrainConfig {
             learning_rate: 3e-3,
+            keyframe_weight: Some(MERGE_KEYFRAME_WEIGHT),
             ..imitation.clone()
         };
         // The plain IL baseline is the paper's: trained as before (it need not match anyone).
@@ -347,7 +355,13 @@ impl StudyConfig {
             patience: 30,
             ..TrainConfig::default()
         };
-        c.scenario_imitation.clear();
+        c.scenario_imitation = BTreeMap::from([(
+            "merge".to_string(),
+            TrainConfig {
+                keyframe_weight: Some(MERGE_KEYFRAME_WEIGHT),
+                ..c.imitation.clone()
+            },
+        )]);
         c.plain_imitation = TrainConfig::default();
         c.high_level.ppo.total_timesteps = 1_000_000;
         c.high_level_timesteps = BTreeMap::from([("merge".to_string(), 2_000_000)]);

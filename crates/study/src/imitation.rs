@@ -134,8 +134,28 @@ pub fn read_training_data(
         // Episodes of different files are different groups for the validation split.
         ds.group
             .extend(demos.episode.iter().map(|&e| ((k as u64) << 40) | e));
+        ds.keyframe.extend(keyframes(&demos, scenario));
     }
     Ok((ds, files))
+}
+
+/// A keyframe's steering differs from the step before by more than this share of the steering
+/// range (0.1 rad in the built-in scenarios): the onset of a lane change or a turn.
+const KEYFRAME_STEERING: f64 = 0.1;
+
+/// Which rows of `demos` are keyframes: each episode's first step, where the expert takes the
+/// decision the rest of the episode follows from (Merge's aggressive expert cuts in then or
+/// waits), and each step whose steering jumps (`KEYFRAME_STEERING`). Acceleration changes do
+/// not count: the experts switch between accelerating and braking every few steps to keep a
+/// headway, which would make a quarter of Merge's aggressive samples keyframes.
+fn keyframes<'a>(demos: &'a Demos, scenario: &Scenario) -> impl Iterator<Item = bool> + 'a {
+    let b = scenario.spec.action.steering;
+    let jump = (KEYFRAME_STEERING * (b.hi - b.lo)) as f32;
+    (0..demos.rows()).map(move |r| {
+        r == 0
+            || demos.episode[r] != demos.episode[r - 1]
+            || (demos.action(r)[0] - demos.action(r - 1)[0]).abs() > jump
+    })
 }
 
 /// Reads demonstration files of a scenario with cameras into a camera training set: the state

@@ -143,3 +143,33 @@ fn mismatched_or_corrupt_models_are_refused() {
     );
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn keyframes_mark_each_episodes_first_step_and_steering_jumps() {
+    let s = scenario("merge");
+    let dir = tmp("keyframes");
+    let files = demos(&s, &dir, 30);
+    let (ds, _) = nearmiss_study::imitation::read_training_data(&s, &files, false).unwrap();
+    assert_eq!(ds.keyframe.len(), ds.len());
+    let mut firsts = 0;
+    let mut jumps = 0;
+    for r in 0..ds.len() {
+        let first = r == 0 || ds.group[r] != ds.group[r - 1];
+        let jump = !first && (ds.y[2 * r] - ds.y[2 * (r - 1)]).abs() > 0.1;
+        assert_eq!(ds.keyframe[r], first || jump, "row {r}");
+        firsts += usize::from(first);
+        jumps += usize::from(jump);
+    }
+    // 30 episodes per mode, and the aggressive lane changes start with a jump of 0.38 rad.
+    assert_eq!(firsts, 60);
+    assert!(jumps > 0);
+    // A network trained with them weighted keeps the weight on its card.
+    let config = TrainConfig {
+        keyframe_weight: Some(10),
+        ..quick()
+    };
+    let out = dir.join("coil");
+    let summary = train_low_level(&s, &files, &out, false, &config, false, |_| {}).unwrap();
+    assert_eq!(summary.card.training.keyframe_weight, Some(10));
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -82,6 +82,11 @@ pub struct Args {
     /// trains one (repeatable; e.g. merge=3).
     #[arg(long, value_name = "SCENARIO=RUNS")]
     coil_restarts: Vec<String>,
+    /// How many times as often SCENARIO's CoIL network draws a keyframe (an episode's first
+    /// step, or a step whose steering jumps) as another sample; 1 turns the preset's off
+    /// (repeatable; e.g. merge=10).
+    #[arg(long, value_name = "SCENARIO=TIMES")]
+    keyframe_weight: Vec<String>,
     /// No progress display.
     #[arg(long)]
     quiet: bool,
@@ -186,6 +191,22 @@ pub fn run(args: Args) -> Result<()> {
             }
             _ => user_bail!("--coil-restarts {given:?}: the runs must be an integer in 1..=10"),
         }
+    }
+    for given in &args.keyframe_weight {
+        let (scenario, times) = scenario_value(&config, "--keyframe-weight", given, "merge=10")?;
+        let name = scenario.name();
+        let weight = match times.parse::<usize>() {
+            Ok(w) if (1..=crate::bounds::MAX_KEYFRAME_WEIGHT).contains(&w) => w,
+            _ => user_bail!(
+                "--keyframe-weight {given:?}: the weight must be an integer in 1..={}",
+                crate::bounds::MAX_KEYFRAME_WEIGHT
+            ),
+        };
+        let training = config
+            .scenario_imitation
+            .entry(name.to_string())
+            .or_insert_with(|| config.imitation.clone());
+        training.keyframe_weight = (weight > 1).then_some(weight);
     }
     for given in &args.switched_demonstrations {
         let (scenario, on) = scenario_value(

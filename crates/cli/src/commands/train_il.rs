@@ -68,6 +68,11 @@ pub struct Args {
     /// Decay the learning rate along a half cosine to 0 at the last epoch (default: constant).
     #[arg(long)]
     cosine_lr: bool,
+    /// Draw each keyframe (an episode's first step, and a step whose steering jumps by more
+    /// than a tenth of its range) this many times as often as the other samples; see
+    /// docs/imitation.md (Merge's aggressive decision).
+    #[arg(long, value_parser = crate::bounds::keyframe_weight)]
+    keyframe_weight: Option<usize>,
     /// No progress bar.
     #[arg(long)]
     quiet: bool,
@@ -89,6 +94,7 @@ pub fn run(args: Args) -> Result<()> {
         range_weighted_loss: args.range_weighted_loss,
         output_weights: args.action_weights.clone(),
         cosine_lr: args.cosine_lr,
+        keyframe_weight: args.keyframe_weight.filter(|&w| w > 1),
         ..d
     };
     // The sizes and the learning rate are bounded by their parsers (crate::bounds).
