@@ -513,7 +513,8 @@ fn per_scenario_flags_refuse_what_they_cannot_use() {
 
 /// `--switched-demonstrations`: each mode's expert also labels episodes that the experts,
 /// switched at random, drove; the CoIL network trains on them, the plain IL baseline does not,
-/// and the configuration records them and their seeds.
+/// and the configuration records them and their seeds. (With `--keyframe-weight` beside them,
+/// which one study checks as well as two.)
 #[test]
 fn switched_demonstrations_join_the_coil_networks_data() {
     let out = std::env::temp_dir().join(format!("nearmiss-study-switched-{}", std::process::id()));
@@ -558,7 +559,15 @@ fn switched_demonstrations_join_the_coil_networks_data() {
         il.len() == 2 && il.iter().all(|p| !p.contains("/data/switched-")),
         "{il:?}"
     );
+    // `--keyframe-weight`: in the configuration and the CoIL network's card, not the IL one's.
+    let card = |model: &str| json(&out.join(format!("halting-car/models/{model}/model.json")));
+    assert_eq!(card("coil")["training"]["keyframe_weight"], 5);
+    assert!(card("il")["training"].get("keyframe_weight").is_none());
     let config = json(&out.join("config.json"));
+    assert_eq!(
+        config["scenario_imitation"]["halting-car"]["keyframe_weight"],
+        5
+    );
     let switched = config["switched_demonstrations"].as_array().unwrap();
     assert!(switched.contains(&"halting-car".into()), "{switched:?}");
     let seeds = &config["seeds"]["halting-car"];
