@@ -59,6 +59,12 @@ pub struct StudyConfig {
     pub high_level: HighLevelConfig,
     /// Evaluation episodes per method and scenario (the paper: 100).
     pub eval_episodes: u64,
+    /// Episodes on which the CoIL restarts' modes drive beside their experts to choose the
+    /// one kept (absent: `eval_episodes`). A mode's Δ collision rate on 1,000 episodes (about
+    /// 500 difficult) has a sampling error near 1.5 points, as large as the margins between
+    /// restarts; 3,000 bring it near 0.9 at two seconds a network.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub selection_episodes: Option<u64>,
     /// Runs per method for Cross Traffic's completion-rate curve (the paper: 500).
     pub completion_runs: u64,
     /// Episodes per method recorded for the speed and trajectory figures (the first ones of
@@ -116,6 +122,11 @@ impl StudyConfig {
     /// DAgger rounds for `scenario`.
     pub fn rounds(&self, scenario: &str) -> u32 {
         self.dagger_rounds.get(scenario).copied().unwrap_or(0)
+    }
+
+    /// Episodes that choose among the CoIL restarts.
+    pub fn selection_episodes(&self) -> u64 {
+        self.selection_episodes.unwrap_or(self.eval_episodes)
     }
 
     /// CoIL trainings of `scenario`'s last round (at least one).
@@ -274,6 +285,7 @@ impl StudyConfig {
             scenario_imitation: BTreeMap::from([("merge".to_string(), merge)]),
             high_level,
             eval_episodes: 1_000,
+            selection_episodes: Some(3_000),
             completion_runs: 500,
             recorded_episodes: 40,
             dagger_rounds: BTreeMap::new(),
@@ -337,6 +349,7 @@ impl StudyConfig {
         // and the experts label (DAgger) teaches it the creep (docs/camera.md).
         c.dagger_rounds = BTreeMap::from([("cross-traffic-camera".to_string(), 2)]);
         c.eval_episodes = 300;
+        c.selection_episodes = None;
         c.completion_runs = 0;
         c.recorded_episodes = 20;
         c
@@ -409,5 +422,20 @@ mod tests {
                 assert_eq!(c.seeds["merge"][&key], c.coil_restart("merge", 2, k).seed);
             }
         }
+    }
+
+    #[test]
+    fn restarts_are_chosen_on_their_own_episode_count_or_the_evaluations() {
+        let quick = StudyConfig::quick(3);
+        assert_eq!(quick.selection_episodes(), 3_000);
+        assert_eq!(StudyConfig::full(3).selection_episodes(), 3_000);
+        // The camera preset trains one network; a configuration written before the field
+        // existed chose on as many episodes as it evaluated.
+        let camera = StudyConfig::camera(3);
+        assert_eq!(camera.selection_episodes(), camera.eval_episodes);
+        let mut older = serde_json::to_value(&quick).unwrap();
+        older.as_object_mut().unwrap().remove("selection_episodes");
+        let older: StudyConfig = serde_json::from_value(older).unwrap();
+        assert_eq!(older.selection_episodes(), 1_000);
     }
 }

@@ -448,7 +448,7 @@ impl ScenarioRun<'_> {
         let modes: Vec<String> = s.spec.mode_names().into_iter().map(String::from).collect();
         let cfg = EvalConfig {
             greedy: false,
-            episodes: self.config.eval_episodes,
+            episodes: self.config.selection_episodes(),
             seed: self.config.selection_seed(s.name()),
             setting: SettingChoice::Mixed,
             decision_steps: None,

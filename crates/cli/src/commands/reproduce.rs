@@ -58,6 +58,9 @@ pub struct Args {
     /// Override the preset's evaluation episodes per method.
     #[arg(long, value_parser = crate::bounds::episodes)]
     eval_episodes: Option<u64>,
+    /// Override the preset's episodes that choose among CoIL restarts (--coil-restarts).
+    #[arg(long, value_parser = crate::bounds::episodes)]
+    selection_episodes: Option<u64>,
     /// Train SCENARIO's modes on the demonstrations in DIR (or DIR/SCENARIO) instead of its
     /// experts': the files people drove on `nearmiss serve`'s drive page, every mode's
     /// `MODE-PERSON.parquet` (repeatable). Such a scenario gets no noise injection or DAgger.
@@ -135,6 +138,9 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(n) = args.eval_episodes {
         config.eval_episodes = n;
+    }
+    if let Some(n) = args.selection_episodes {
+        config.selection_episodes = Some(n);
     }
     let trainings = std::iter::once(&mut config.imitation)
         .chain(std::iter::once(&mut config.plain_imitation))
