@@ -930,8 +930,6 @@ impl RoundModel {
     }
 }
 
-/// Whether `scenario` is seen through cameras: its networks are then the camera networks
-/// (docs/camera.md), and H-ReIL's high level reads their features.
 /// Progress of epoch `epoch` of network `run` of `runs` trained side by side.
 fn run_progress(run: usize, runs: usize, epoch: usize, epochs: f64, loss: f64) -> StudyEvent {
     let label = if runs > 1 {
@@ -945,6 +943,8 @@ fn run_progress(run: usize, runs: usize, epoch: usize, epochs: f64, loss: f64) -
     )
 }
 
+/// Whether `scenario` is seen through cameras: its networks are then the camera networks
+/// (docs/camera.md), and H-ReIL's high level reads their features.
 fn is_camera(scenario: &Scenario) -> bool {
     !scenario.cameras.is_empty()
 }
