@@ -304,6 +304,6 @@ class RunCore:
         episodes: int,
         seed: int,
         setting: str = "mixed",
-        greedy: bool = False,
+        decision: str | None = None,
         decision_steps: int | None = None,
     ) -> list[tuple[str, str, dict[str, list[Any]]]]: ...

@@ -63,8 +63,9 @@ class Policy:
     ``"il"`` is the plain IL network; a mode name (``"aggressive"``, ``"timid"``, …) is that
     branch of the CoIL network; ``"hreil"`` takes, for each observation, the high-level
     policy's most probable mode (:meth:`modes`) and that mode's action. (In :func:`evaluate`,
-    as in the paper, H-ReIL keeps a mode for ``decision_steps`` low-level steps and samples it
-    from the policy; a function of one observation has no such memory.)
+    as in the paper, H-ReIL keeps a mode for ``decision_steps`` low-level steps, and picks it
+    as its model card says, sampled or greedy; a function of one observation has no such
+    memory.)
     """
 
     def __init__(self, core: _nearmiss.RunCore, name: str) -> None:
@@ -229,7 +230,7 @@ def evaluate(
     episodes: int = 1000,
     seed: int | None = None,
     setting: str = "mixed",
-    greedy: bool = False,
+    decision: str | None = None,
     allow_training_episodes: bool = False,
 ) -> tuple[pandas.DataFrame, dict[str, dict[str, Any]]]:
     """Runs the compared methods on the same episodes, as ``nearmiss eval`` does (the same
@@ -244,7 +245,10 @@ def evaluate(
         seed: the episodes' master seed; default ``nearmiss eval --run``'s: the study's
             held-out evaluation stream (:attr:`Run.eval_seed`).
         setting: ``"mixed"``, ``"difficult"`` or ``"easy"``.
-        greedy: H-ReIL takes its most probable mode instead of sampling its policy.
+        decision: how H-ReIL picks its mode at each decision: ``"sampled"`` (from its policy,
+            as PPO trained it), ``"greedy"`` (its most probable mode), or ``None``: as its
+            model card says (a study records there which drove better on its selection
+            episodes), as ``nearmiss eval`` does without ``--sampled``/``--greedy``.
         allow_training_episodes: allow a ``seed`` whose episodes the study trained on (refused
             otherwise, as by the CLI).
 
@@ -285,7 +289,9 @@ def evaluate(
             )
     if isinstance(episodes, bool) or not isinstance(episodes, (int, np.integer)):
         raise TypeError(f"episodes must be an int, got {episodes!r}")
-    results = core.evaluate(names, int(episodes), int(seed), setting, bool(greedy))
+    if decision not in (None, "sampled", "greedy"):
+        raise ValueError(f"decision must be 'sampled', 'greedy' or None, got {decision!r}")
+    results = core.evaluate(names, int(episodes), int(seed), setting, decision)
     frames = []
     summary: dict[str, dict[str, Any]] = {}
     for name, summary_json, columns in results:

@@ -8,7 +8,7 @@
 use crate::guard;
 use crate::scenario::PyScenario;
 use nearmiss_hreil::evaluation::{self, EvalConfig, EvalError, MethodSummary, Models};
-use nearmiss_hreil::high_level_policy::{run_paths, HighLevelModelError};
+use nearmiss_hreil::high_level_policy::{run_paths, Decision, HighLevelModelError};
 use nearmiss_hreil::{LearnedPolicy, ModelError};
 use nearmiss_learn::ppo::PpoPolicy;
 use nearmiss_scenarios::seeds::{Purpose, SeedPlan};
@@ -222,7 +222,7 @@ impl RunCore {
     /// Evaluates `methods` on episodes `0..episodes` of `seed` with `evaluation::evaluate` (as
     /// `nearmiss eval`); returns, per method, `(name, summary_json, episodes)` with the
     /// summary as `results.json` has it and the episodes as columns.
-    #[pyo3(signature = (methods, episodes, seed, setting="mixed", greedy=false, decision_steps=None))]
+    #[pyo3(signature = (methods, episodes, seed, setting="mixed", decision=None, decision_steps=None))]
     #[allow(clippy::too_many_arguments)] // the Python signature's keywords, one each
     fn evaluate<'py>(
         &self,
@@ -231,7 +231,7 @@ impl RunCore {
         episodes: u64,
         seed: u64,
         setting: &str,
-        greedy: bool,
+        decision: Option<&str>,
         decision_steps: Option<u32>,
     ) -> PyResult<Vec<(String, String, Bound<'py, PyDict>)>> {
         let setting = crate::convert::parse_setting(setting)?;
@@ -243,6 +243,16 @@ impl RunCore {
         if decision_steps == Some(0) {
             return Err(PyValueError::new_err("decision_steps must be at least 1"));
         }
+        let decision = match decision {
+            None => None,
+            Some("sampled") => Some(Decision::Sampled),
+            Some("greedy") => Some(Decision::Greedy),
+            Some(other) => {
+                return Err(PyValueError::new_err(format!(
+                    "decision must be 'sampled', 'greedy' or None (the model card's), got {other:?}"
+                )))
+            }
+        };
         let methods =
             evaluation::methods(&self.scenario, &self.models, &methods).map_err(eval_error)?;
         let config = EvalConfig {
@@ -251,7 +261,7 @@ impl RunCore {
             setting,
             decision_steps,
             record: 0,
-            greedy,
+            decision,
         };
         let (scenario, models) = (&self.scenario, &self.models);
         let results = py.detach(|| {

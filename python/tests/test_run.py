@@ -143,7 +143,7 @@ def test_evaluate_matches_the_cli(nearmiss_bin: str, tiny_run: pathlib.Path) -> 
 def test_evaluate_seed_setting_and_experts(nearmiss_bin: str, tiny_run: pathlib.Path) -> None:
     _, summary = nearmiss.evaluate(
         str(tiny_run), methods=["hreil", "timid"], episodes=10, seed=11, setting="difficult",
-        greedy=True,
+        decision="greedy",
     )
     cli = json.loads(
         _cli(nearmiss_bin, "eval", "--scenario", SCENARIO, "--run", str(tiny_run), "--methods",

@@ -32,6 +32,8 @@ fn tiny(out: &Path, seed: &str, extra: &[&str]) -> Output {
         "4096",
         "--eval-episodes",
         "20",
+        "--selection-episodes",
+        "40",
         "--seed",
         seed,
         "--quiet",
@@ -90,7 +92,7 @@ fn reproduce_writes_the_report_results_and_figures_and_resumes() {
         .iter()
         .map(|t| t["reused"].as_bool().unwrap())
         .collect();
-    assert_eq!(kept, [true, true, true, true, false, false]);
+    assert_eq!(kept, [true, true, true, true, true, false, false]);
     assert_eq!(
         v["scenarios"], v2["scenarios"],
         "same models, same evaluation seed, same numbers"
@@ -189,6 +191,50 @@ fn reproduce_writes_the_report_results_and_figures_and_resumes() {
     }
     assert_eq!(v["modes"]["halting-car"].as_array().unwrap().len(), 2);
     assert!(report.contains("Learned modes against their experts"));
+    // The preset selects H-ReIL's decision rule on the selection episodes, and the card,
+    // results.json, the report and eval agree on it.
+    let d = &v["decisions"]["halting-car"];
+    assert_eq!(d["rule"], "select", "{d}");
+    assert_eq!(d["episodes"], 40);
+    assert_eq!(
+        d["selection_seed"],
+        v["config"]["seeds"]["halting-car"]["selection[0]"]
+    );
+    let (g, s) = (
+        d["greedy"]["reward_mean"].as_f64().unwrap(),
+        d["sampled"]["reward_mean"].as_f64().unwrap(),
+    );
+    assert_eq!(d["kept"], if g > s { "greedy" } else { "sampled" }, "{d}");
+    let card = json(&run.join("models/hreil/model.json"));
+    assert_eq!(card["decision"], d["kept"]);
+    assert!(report.contains("H-ReIL ") && report.contains("on 40 selection episodes"));
+    let e = nearmiss(&[
+        "eval",
+        "--scenario",
+        "halting-car",
+        "--run",
+        run.to_str().unwrap(),
+        "--methods",
+        "hreil",
+        "--episodes",
+        "5",
+        "--json",
+        "--out",
+        out.join("d.json").to_str().unwrap(),
+    ]);
+    assert!(e.status.success(), "{}", stderr(&e));
+    let j: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
+    assert_eq!(j["decision"], d["kept"]);
+    let e = nearmiss(&[
+        "eval",
+        "--scenario",
+        "halting-car",
+        "--run",
+        run.to_str().unwrap(),
+        "--greedy",
+        "--sampled",
+    ]);
+    assert_eq!(e.status.code(), Some(2), "{}", stderr(&e));
     let _ = std::fs::remove_dir_all(&out);
 }
 

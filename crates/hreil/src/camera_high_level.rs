@@ -259,7 +259,7 @@ mod tests {
             setting: SettingChoice::Mixed,
             decision_steps: None,
             record: 1,
-            greedy: false,
+            decision: None,
         };
         let results = evaluate_camera(&s, &models, &methods, &config).unwrap();
         assert_eq!(results.len(), 3);

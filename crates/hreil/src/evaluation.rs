@@ -2,7 +2,8 @@
 //!
 //! Every method drives through the same high-level environment P_h^{t_s}: `hreil` chooses a
 //! mode with the trained PPO policy (sampled from it with the episode's own mode-choice stream,
-//! as PPO trained it; with `greedy`, its most probable mode), a mode's name keeps that mode
+//! as PPO trained it; or its most probable mode, if its card or [`EvalConfig::decision`] says
+//! greedy), a mode's name keeps that mode
 //! throughout (the paper's Aggressive and Timid: one branch of the CoIL network), `random`
 //! draws a mode uniformly at every decision, and `il` is the plain IL network as the only
 //! mode. Without a CoIL model the modes are the scenario's rule-based experts. Episode `e` of
@@ -13,7 +14,7 @@
 use crate::camera_high_level::{feature_env, load_camera_modes, FeatureEnv};
 use crate::camera_model::CameraModel;
 use crate::high_level::{driving_env, HighLevelEnv, HighLevelError, LowLevelEnv, Mode, ModeSet};
-use crate::high_level_policy::{HighLevelInput, HighLevelModel, HighLevelModelError};
+use crate::high_level_policy::{Decision, HighLevelInput, HighLevelModel, HighLevelModelError};
 use crate::low_level::{LowLevelModel, ModelError};
 use nearmiss_learn::ppo::PpoPolicy;
 use nearmiss_scenarios::rng::{episode_rng, Process};
@@ -29,8 +30,9 @@ use std::sync::Arc;
 /// One compared method.
 #[derive(Clone, Debug)]
 pub enum Method {
-    /// H-ReIL: the PPO high-level policy over the learned modes.
-    Hreil(Box<PpoPolicy>),
+    /// H-ReIL: the PPO high-level policy over the learned modes, and how its model card says
+    /// it picks a mode.
+    Hreil(Box<PpoPolicy>, Decision),
     /// Keep mode `index` throughout.
     Mode(usize),
     /// A uniformly random mode at every decision.
@@ -179,10 +181,11 @@ pub struct EvalConfig {
     pub decision_steps: Option<u32>,
     /// Record the trajectories of the first this many episodes of each method.
     pub record: u64,
-    /// H-ReIL takes its most probable mode at each decision instead of sampling one from
-    /// its policy (the default: PPO optimises the stochastic policy, and where mixing the
-    /// modes is what pays — Unprotected Turn — the greedy one is a different, worse policy).
-    pub greedy: bool,
+    /// How H-ReIL picks its mode at each decision; `None`: as its model card says (sampled,
+    /// unless the study chose greedy on its selection episodes). PPO optimises the stochastic
+    /// policy, and where mixing the modes is what pays, its argmax is a different, worse
+    /// policy; where it does not, the rare unlikely draw is a risk for nothing.
+    pub decision: Option<Decision>,
 }
 
 /// One low-level step of a recorded episode.
@@ -319,7 +322,7 @@ fn parse_methods(
             let m = match n.as_str() {
                 "hreil" => {
                     let h = hreil.ok_or_else(|| need("the high-level model (train-high-level)"))?;
-                    Method::Hreil(Box::new(h.policy.clone()))
+                    Method::Hreil(Box::new(h.policy.clone()), h.decision)
                 }
                 "il" => {
                     if !has_il {
@@ -431,7 +434,7 @@ pub fn evaluate_with<E: DrivingEnv, M: Mode<E>>(
                 .map(|&g| {
                     let mut env = make_env(method);
                     let mut policy = match method {
-                        Method::Hreil(p) => Some((**p).clone()),
+                        Method::Hreil(p, _) => Some((**p).clone()),
                         _ => None,
                     };
                     let end = ((g + 1) * EPISODES_PER_GROUP).min(config.episodes);
@@ -444,7 +447,7 @@ pub fn evaluate_with<E: DrivingEnv, M: Mode<E>>(
                                 config.seed,
                                 e,
                                 e < config.record,
-                                config.greedy,
+                                config.decision,
                             )
                         })
                         .collect::<Result<Vec<_>, HighLevelError>>()
@@ -485,7 +488,7 @@ fn run_one<E: DrivingEnv, M: Mode<E>>(
     seed: u64,
     episode: u64,
     record: bool,
-    greedy: bool,
+    decision: Option<Decision>,
 ) -> Result<EpisodeOutcome, HighLevelError> {
     let name = env
         .low_level()
@@ -501,12 +504,11 @@ fn run_one<E: DrivingEnv, M: Mode<E>>(
     let (mut reward, mut low_steps) = (0.0, 0u32);
     loop {
         let mode = match method {
-            Method::Hreil(_) => policy.as_deref_mut().map_or(0, |p| {
+            Method::Hreil(_, own) => policy.as_deref_mut().map_or(0, |p| {
                 let obs = env.low_level().values();
-                if greedy {
-                    p.greedy(obs)
-                } else {
-                    p.sample(obs, switch_rng.random::<f64>()).0
+                match decision.unwrap_or(*own) {
+                    Decision::Greedy => p.greedy(obs),
+                    Decision::Sampled => p.sample(obs, switch_rng.random::<f64>()).0,
                 }
             }),
             Method::Mode(i) => *i,

@@ -76,8 +76,32 @@ pub struct HighLevelModel {
     pub seconds: f64,
     /// nearmiss version.
     pub nearmiss_version: String,
+    /// How the policy picks a mode at each decision (absent in older models: sampled).
+    #[serde(default)]
+    pub decision: Decision,
     /// The policy.
     pub policy: PpoPolicy,
+}
+
+/// How a high-level policy picks a mode at each decision.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Decision {
+    /// Draws the mode from the policy's distribution, as PPO trained it.
+    #[default]
+    Sampled,
+    /// Takes the most probable mode.
+    Greedy,
+}
+
+impl Decision {
+    /// Its name in cards, reports and on the command line.
+    pub fn name(self) -> &'static str {
+        match self {
+            Decision::Sampled => "sampled",
+            Decision::Greedy => "greedy",
+        }
+    }
 }
 
 /// What a high-level policy reads at each decision.
@@ -265,14 +289,21 @@ pub(crate) fn train_over<E: DiscreteVecEnv<Error = HighLevelError>>(
         timesteps: trained.log.last().map_or(0, |u| u.global_step),
         seconds: start.elapsed().as_secs_f64(),
         nearmiss_version: env!("CARGO_PKG_VERSION").into(),
+        decision: Decision::Sampled,
         policy: trained.policy,
     };
-    let json = serde_json::to_vec_pretty(&model).unwrap_or_default();
-    nearmiss_output::write(&out.join("model.json"), &json)?;
+    model.save(out)?;
     Ok(model)
 }
 
 impl HighLevelModel {
+    /// Writes the card and weights to `dir/model.json` (atomically).
+    pub fn save(&self, dir: &Path) -> Result<(), HighLevelModelError> {
+        let json = serde_json::to_vec_pretty(self).unwrap_or_default();
+        nearmiss_output::write(&dir.join("model.json"), &json)?;
+        Ok(())
+    }
+
     /// Loads `dir/model.json`, refusing a model of another scenario, mode set or observation
     /// layout, and corrupt files.
     pub fn load(dir: &Path, scenario: &Scenario) -> Result<Self, HighLevelModelError> {

@@ -40,6 +40,7 @@ impl PolicySource {
                 high_level: high_level.policy.clone(),
                 modes: modes.make(),
                 decision_steps: high_level.decision_steps.max(1),
+                decision: high_level.decision,
                 mode: 0,
                 left: 0,
             }),
@@ -47,13 +48,15 @@ impl PolicySource {
     }
 }
 
-/// H-ReIL as one low-level policy: every `decision_steps` steps the high-level policy samples a mode
-/// from the observation (its draw comes first from the policy's generator), then that mode
-/// acts while the others observe, as in the high-level environment.
+/// H-ReIL as one low-level policy: every `decision_steps` steps the high-level policy picks a mode
+/// from the observation (sampled, its draw first from the policy's generator, or the most
+/// probable one, as its card says), then that mode acts while the others observe, as in the
+/// high-level environment.
 struct Switched {
     high_level: nearmiss_learn::ppo::PpoPolicy,
     modes: Vec<Box<dyn Policy>>,
     decision_steps: u32,
+    decision: crate::high_level_policy::Decision,
     mode: usize,
     left: u32,
 }
@@ -73,12 +76,15 @@ impl Policy for Switched {
     ) -> nearmiss_sim::Control {
         use rand::RngExt;
         if self.left == 0 {
+            // Drawn either way, so that the modes' draws do not depend on the decision rule.
             let u = rng.random::<f64>();
-            self.mode = self
-                .high_level
-                .sample(&obs.values, u)
-                .0
-                .min(self.modes.len() - 1);
+            let mode = match self.decision {
+                crate::high_level_policy::Decision::Sampled => {
+                    self.high_level.sample(&obs.values, u).0
+                }
+                crate::high_level_policy::Decision::Greedy => self.high_level.greedy(&obs.values),
+            };
+            self.mode = mode.min(self.modes.len() - 1);
             self.left = self.decision_steps;
         }
         self.left -= 1;

@@ -38,7 +38,7 @@ fn trained_high_level_policy_is_not_worse_than_the_best_single_mode() {
     let names: Vec<String> = ["hreil", "aggressive", "timid"].map(String::from).to_vec();
     let methods = evaluation::methods(&s, &models, &names).unwrap();
     let cfg = EvalConfig {
-        greedy: false,
+        decision: None,
         episodes: 600,
         seed: 12345,
         setting: SettingChoice::Mixed,
@@ -104,5 +104,64 @@ fn a_model_of_another_scenario_or_a_corrupt_file_is_refused() {
         HighLevelModel::load(&out, &s).unwrap()
     };
     assert!(m.check_low_level(None).is_ok());
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+/// The card says how the policy picks its mode; an evaluation follows it unless told
+/// otherwise, and a card written before the field existed samples.
+#[test]
+fn the_cards_decision_rule_drives_the_evaluation() {
+    use nearmiss_hreil::high_level_policy::Decision;
+    let s = scenario("halting-car");
+    let out = tmp("decision");
+    let mut model = train_high_level(&s, None, &out, &config(8192), false, |_| {}).unwrap();
+    assert_eq!(model.decision, Decision::Sampled);
+    let names = vec!["hreil".to_string()];
+    let episodes = |decision: Option<Decision>| {
+        let models = Models {
+            hreil: Some(HighLevelModel::load(&out, &s).unwrap()),
+            ..Models::default()
+        };
+        let methods = evaluation::methods(&s, &models, &names).unwrap();
+        let cfg = EvalConfig {
+            decision,
+            episodes: 60,
+            seed: 777,
+            setting: SettingChoice::Mixed,
+            decision_steps: None,
+            record: 0,
+        };
+        evaluation::evaluate(&s, &models, &methods, &cfg).unwrap()[0]
+            .episodes
+            .clone()
+    };
+    let sampled = episodes(Some(Decision::Sampled));
+    let greedy = episodes(Some(Decision::Greedy));
+    assert_ne!(
+        sampled, greedy,
+        "a barely trained policy is not deterministic"
+    );
+    assert_eq!(episodes(None), sampled);
+    model.decision = Decision::Greedy;
+    model.save(&out).unwrap();
+    assert_eq!(episodes(None), greedy);
+    assert_eq!(episodes(Some(Decision::Sampled)), sampled);
+    // An older card, without the field.
+    let path = out.join("model.json");
+    let mut card: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    assert_eq!(card["decision"], "greedy");
+    card.as_object_mut().unwrap().remove("decision");
+    std::fs::write(&path, serde_json::to_vec(&card).unwrap()).unwrap();
+    assert_eq!(
+        HighLevelModel::load(&out, &s).unwrap().decision,
+        Decision::Sampled
+    );
+    assert_eq!(episodes(None), sampled);
+    // An unknown rule is a corrupt card, not a silent default.
+    card["decision"] = "argmax".into();
+    std::fs::write(&path, serde_json::to_vec(&card).unwrap()).unwrap();
+    let err = HighLevelModel::load(&out, &s).unwrap_err().to_string();
+    assert!(err.contains("corrupt high-level model"), "{err}");
     let _ = std::fs::remove_dir_all(&out);
 }

@@ -136,7 +136,7 @@ pub async fn run(config: &BenchConfig, work: &Path) -> Result<BenchResult> {
         setting: SettingChoice::Mixed,
         decision_steps: None,
         record: 12,
-        greedy: false,
+        decision: None,
     };
     let results = evaluation::evaluate(&scenario, &models, &methods, &cfg)
         .map_err(|e| ServeError::Internal(e.to_string()))?;

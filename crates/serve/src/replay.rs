@@ -299,7 +299,7 @@ mod tests {
             setting: SettingChoice::Mixed,
             decision_steps: None,
             record: 6,
-            greedy: false,
+            decision: None,
         };
         let results = evaluation::evaluate(&s, &models, &methods, &cfg).unwrap();
         let r = Recordings::of(&s, cfg.seed, cfg.setting, &results);

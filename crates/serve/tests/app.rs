@@ -40,7 +40,7 @@ fn survey_dir(dir: &Path) -> PathBuf {
         setting: SettingChoice::Mixed,
         decision_steps: None,
         record: 4,
-        greedy: false,
+        decision: None,
     };
     let mut results = evaluation::evaluate(&s, &Models::default(), &methods, &cfg).unwrap();
     results[0].name = names[0].clone();

@@ -99,6 +99,11 @@ pub struct StudyConfig {
     #[serde(default = "one")]
     #[serde(alias = "switcher_restarts")]
     pub high_level_restarts: u32,
+    /// How the kept high-level policy picks its mode in evaluation, written into its model
+    /// card: sampled from its policy, greedy, or `select`: whichever of the two has the higher
+    /// mean reward on the `selection` episodes (absent in older configs: sampled).
+    #[serde(default)]
+    pub decision: DecisionRule,
     /// CoIL trainings of the last round from different initialisations (`coil-training`
     /// restarts), per scenario (absent: one). Each restart's learned modes drive the
     /// `selection` episodes beside their experts; the network closest to the experts is kept.
@@ -116,6 +121,20 @@ pub struct StudyConfig {
 
 fn one() -> u32 {
     1
+}
+
+/// How a study decides how its H-ReIL policy picks a mode (see [`StudyConfig::decision`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum DecisionRule {
+    /// Sampled from the policy, as PPO trained it.
+    #[default]
+    Sampled,
+    /// The most probable mode.
+    Greedy,
+    /// Whichever of the two earns the higher mean reward on the selection episodes (sampled
+    /// on a tie).
+    Select,
 }
 
 impl StudyConfig {
@@ -249,7 +268,11 @@ impl StudyConfig {
     /// and collided more. Cross Traffic, Unprotected Turn and Merge train three CoIL networks
     /// and keep the one whose modes drive closest to their experts: with one, Cross Traffic's
     /// timid mode (+6 points) and Unprotected Turn's aggressive one (+12 and +14 points) fell
-    /// outside the bounds at two of five fresh seeds each.
+    /// outside the bounds at two of five fresh seeds each. H-ReIL's decision rule is selected
+    /// (sampled or greedy, on the selection episodes): sampling the policy, as PPO trained it,
+    /// beat its argmax in Cross Traffic and Wrong Direction at five seeds of the preset, and
+    /// lost to it in Merge, Unprotected Turn and Halting Car, where the unlikely draw of the
+    /// aggressive mode in a risky state caused most of H-ReIL's collisions (docs/hreil.md).
     pub fn quick(seed: u64) -> Self {
         let mut high_level = HighLevelConfig::default();
         high_level.ppo.total_timesteps = 200_000;
@@ -299,6 +322,7 @@ impl StudyConfig {
                 ("unprotected-turn".to_string(), 1_000_000),
             ]),
             high_level_restarts: 3,
+            decision: DecisionRule::Select,
             coil_restarts: BTreeMap::from([
                 ("cross-traffic".to_string(), 3),
                 ("unprotected-turn".to_string(), 3),
@@ -340,6 +364,8 @@ impl StudyConfig {
         c.high_level.ppo.learning_rate = 1e-3;
         c.high_level_timesteps.clear();
         c.high_level_restarts = 1;
+        // Choosing would drive 2 × 3,000 more episodes through the cameras (minutes).
+        c.decision = DecisionRule::Sampled;
         c.coil_restarts.clear();
         c.noise_injection.clear();
         c.switched_demonstrations.clear();
@@ -437,5 +463,19 @@ mod tests {
         older.as_object_mut().unwrap().remove("selection_episodes");
         let older: StudyConfig = serde_json::from_value(older).unwrap();
         assert_eq!(older.selection_episodes(), 1_000);
+    }
+
+    #[test]
+    fn the_state_presets_select_the_decision_rule_and_older_configs_sample() {
+        assert_eq!(StudyConfig::quick(3).decision, DecisionRule::Select);
+        assert_eq!(StudyConfig::full(3).decision, DecisionRule::Select);
+        assert_eq!(StudyConfig::camera(3).decision, DecisionRule::Sampled);
+        let mut older = serde_json::to_value(StudyConfig::quick(3)).unwrap();
+        assert_eq!(older["decision"], "select");
+        older.as_object_mut().unwrap().remove("decision");
+        let older: StudyConfig = serde_json::from_value(older).unwrap();
+        assert_eq!(older.decision, DecisionRule::Sampled);
+        let bad = serde_json::json!("argmax");
+        assert!(serde_json::from_value::<DecisionRule>(bad).is_err());
     }
 }

@@ -105,7 +105,7 @@ pub fn draw_figures(
         let names: Vec<String> = METHODS.iter().map(|m| m.to_string()).collect();
         let methods = evaluation::methods(s, &models, &names)?;
         let cfg = EvalConfig {
-            greedy: false,
+            decision: None,
             episodes: config.completion_runs,
             seed: config.seed_of(Purpose::Completion, s.name(), 0),
             setting: SettingChoice::Mixed,

@@ -18,5 +18,5 @@ pub mod pipeline;
 pub mod report;
 mod trainers;
 
-pub use config::{StudyConfig, CAMERA_SCENARIOS, METHODS, PAPER_SCENARIOS};
+pub use config::{DecisionRule, StudyConfig, CAMERA_SCENARIOS, METHODS, PAPER_SCENARIOS};
 pub use pipeline::{run_study, Stage, StudyError, StudyEvent, StudyOutcome};

@@ -18,7 +18,7 @@
 //! from the seed plan (`StudyConfig::seed_of`), so none shares episodes with another.
 
 use crate::claims::{self, Claim};
-use crate::config::{StudyConfig, METHODS};
+use crate::config::{DecisionRule, StudyConfig, METHODS};
 use crate::figures::draw_figures;
 use crate::imitation::{train_camera_low_level, train_low_level, ImitationError};
 use crate::modes::{check_modes, ModeCheck, COLLISION_BOUND, TIME_BOUND};
@@ -30,14 +30,16 @@ use nearmiss_hreil::camera_model::{is_camera_model, CameraModel};
 use nearmiss_hreil::evaluation::{
     self, CameraModels, EvalConfig, MethodResult, MethodSummary, Models, Recordings,
 };
-use nearmiss_hreil::high_level_policy::{run_paths, train_high_level, HighLevelModelError};
+use nearmiss_hreil::high_level_policy::{
+    run_paths, train_high_level, Decision, HighLevelModel, HighLevelModelError,
+};
 use nearmiss_hreil::low_level::{LowLevelModel, ModelError};
 use nearmiss_learn::camera_imitation::CameraLayers;
 use nearmiss_learn::{LearnError, TrainConfig};
 use nearmiss_scenarios::policy::ActionNoise;
 use nearmiss_scenarios::seeds::Purpose;
-use nearmiss_scenarios::{Scenario, SettingChoice, SpecError};
-use serde::Serialize;
+use nearmiss_scenarios::{Metrics, Scenario, SettingChoice, SpecError};
+use serde::{Deserialize, Serialize};
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -59,6 +61,9 @@ pub enum Stage {
     TrainIl,
     /// The H-ReIL high-level policy.
     TrainHl,
+    /// How H-ReIL picks its mode, sampled or greedy (only where the configuration's decision
+    /// rule is not "sampled").
+    Decide,
     /// All methods on the same episodes.
     Eval,
     /// The figures.
@@ -86,6 +91,7 @@ impl Stage {
             Stage::SelectCoil => "select (CoIL)",
             Stage::TrainIl => "train-il (plain IL)",
             Stage::TrainHl => "train-high-level (PPO)",
+            Stage::Decide => "select (H-ReIL decision)",
             Stage::Eval => "eval",
             Stage::Figures => "figures",
         }
@@ -214,6 +220,8 @@ pub struct ScenarioOutcome {
     pub claims: Vec<Claim>,
     /// Figure files (PNG), relative to the output directory.
     pub figures: Vec<(String, String)>,
+    /// How H-ReIL picks its mode, as the study decided (`None`: sampled, not decided).
+    pub decision: Option<DecisionChoice>,
 }
 
 /// The study's outcome.
@@ -285,6 +293,7 @@ pub fn stage_count(config: &StudyConfig, scenario: &str) -> usize {
     Stage::ALL.len()
         + usize::from(config.rounds(scenario) > 0)
         + usize::from(config.coil_restarts(scenario) > 1)
+        + usize::from(config.decision != DecisionRule::Sampled)
 }
 
 fn prepare_output(out: &Path, config: &StudyConfig, resume: bool) -> Result<(), StudyError> {
@@ -447,7 +456,7 @@ impl ScenarioRun<'_> {
         let s = Arc::clone(self.scenario);
         let modes: Vec<String> = s.spec.mode_names().into_iter().map(String::from).collect();
         let cfg = EvalConfig {
-            greedy: false,
+            decision: None,
             episodes: self.config.selection_episodes(),
             seed: self.config.selection_seed(s.name()),
             setting: SettingChoice::Mixed,
@@ -841,12 +850,27 @@ impl ScenarioRun<'_> {
             }
             Ok(())
         })?;
+        let decision_doc = models_dir.join("hreil-decision.json");
+        if self.config.decision != DecisionRule::Sampled {
+            self.stage(Stage::Decide, Some(&decision_doc), |me| {
+                me.decide(&coil, &hreil, &decision_doc)
+            })?;
+        }
+        let decision = if decision_doc.exists() {
+            let bytes = std::fs::read(&decision_doc).map_err(io(&decision_doc))?;
+            Some(
+                serde_json::from_slice(&bytes)
+                    .map_err(|e| StudyError::Output(format!("{}: {e}", decision_doc.display())))?,
+            )
+        } else {
+            None
+        };
         // Evaluation always runs (it is fast and the figures need its recordings).
         self.stage(Stage::Eval, None, |me| {
             let names: Vec<String> = METHODS.iter().map(|m| m.to_string()).collect();
             let eval_seed = me.config.eval_seed(s.name());
             let cfg = EvalConfig {
-                greedy: false,
+                decision: None,
                 episodes: me.config.eval_episodes,
                 seed: eval_seed,
                 setting: SettingChoice::Mixed,
@@ -903,8 +927,94 @@ impl ScenarioRun<'_> {
             experts: std::mem::take(&mut self.experts),
             claims,
             figures,
+            decision,
         })
     }
+
+    /// Writes into the kept high-level model's card how it picks its mode: as the
+    /// configuration's rule says, or (`select`) whichever of sampled and greedy earns the
+    /// higher mean reward on the `selection` episodes (never the evaluation's), sampled on a
+    /// tie. Only the card's `decision` changes, so the stage can run again after a stop.
+    fn decide(&mut self, coil: &Path, hreil: &Path, doc: &Path) -> Result<(), StudyError> {
+        let s = Arc::clone(self.scenario);
+        let mut model = HighLevelModel::load(hreil, &s)?;
+        let cfg = |decision| EvalConfig {
+            decision: Some(decision),
+            episodes: self.config.selection_episodes(),
+            seed: self.config.selection_seed(s.name()),
+            setting: SettingChoice::Mixed,
+            decision_steps: None,
+            record: 0,
+        };
+        let names = vec!["hreil".to_string()];
+        let measure = |decision| -> Result<Metrics, StudyError> {
+            let r = if is_camera(&s) {
+                let models = CameraModels::load(&s, coil, None, Some(hreil))?;
+                let methods = evaluation::camera_methods(&s, &models, &names)?;
+                evaluation::evaluate_camera(&s, &models, &methods, &cfg(decision))?
+            } else {
+                let models = Models::load(&s, Some(coil), None, Some(hreil))?;
+                let methods = evaluation::methods(&s, &models, &names)?;
+                evaluation::evaluate(&s, &models, &methods, &cfg(decision))?
+            };
+            Ok(r.first().map_or_else(Metrics::unavailable, |m| m.metrics))
+        };
+        let choice = match self.config.decision {
+            DecisionRule::Sampled | DecisionRule::Greedy => DecisionChoice {
+                rule: self.config.decision,
+                kept: if self.config.decision == DecisionRule::Greedy {
+                    Decision::Greedy
+                } else {
+                    Decision::Sampled
+                },
+                selection_seed: None,
+                episodes: None,
+                sampled: None,
+                greedy: None,
+            },
+            DecisionRule::Select => {
+                let sampled = measure(Decision::Sampled)?;
+                (self.on_event)(StudyEvent::Progress(
+                    0.5,
+                    format!("sampled · reward {:.2}", sampled.reward_mean),
+                ));
+                let greedy = measure(Decision::Greedy)?;
+                DecisionChoice {
+                    rule: DecisionRule::Select,
+                    kept: if greedy.reward_mean > sampled.reward_mean {
+                        Decision::Greedy
+                    } else {
+                        Decision::Sampled
+                    },
+                    selection_seed: Some(self.config.selection_seed(s.name())),
+                    episodes: Some(self.config.selection_episodes()),
+                    sampled: Some(sampled),
+                    greedy: Some(greedy),
+                }
+            }
+        };
+        model.decision = choice.kept;
+        model.save(hreil)?;
+        nearmiss_output::write(doc, &serde_json::to_vec_pretty(&choice).unwrap_or_default())?;
+        Ok(())
+    }
+}
+
+/// How the study decided how H-ReIL picks its mode (`models/hreil-decision.json`).
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct DecisionChoice {
+    /// The configuration's rule.
+    pub rule: DecisionRule,
+    /// What the model card now says.
+    pub kept: Decision,
+    /// The episodes both were measured on (`select` only).
+    pub selection_seed: Option<u64>,
+    /// How many.
+    pub episodes: Option<u64>,
+    /// H-ReIL sampling its policy on them.
+    pub sampled: Option<Metrics>,
+    /// H-ReIL taking its most probable mode on them.
+    pub greedy: Option<Metrics>,
 }
 
 /// The network a DAgger round lets drive: a state or a camera CoIL network.

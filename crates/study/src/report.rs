@@ -3,8 +3,9 @@
 use crate::claims::{tally, Claim, Verdict};
 use crate::config::StudyConfig;
 use crate::modes::{check_modes, ModeCheck, COLLISION_BOUND, TIME_BOUND};
-use crate::pipeline::{summaries, ScenarioOutcome, StudyError, StudyOutcome};
+use crate::pipeline::{summaries, DecisionChoice, ScenarioOutcome, StudyError, StudyOutcome};
 use nearmiss_hreil::evaluation;
+use nearmiss_hreil::high_level_policy::Decision;
 use std::path::Path;
 
 /// The verdict as the report writes it.
@@ -50,6 +51,34 @@ pub fn claim_numbers(c: &Claim) -> String {
     parts.join(", ")
 }
 
+/// How H-ReIL picked its mode, and why (one sentence).
+pub fn decision_line(d: &DecisionChoice) -> String {
+    let pick = match d.kept {
+        Decision::Sampled => "samples its mode from its policy",
+        Decision::Greedy => "takes its most probable mode",
+    };
+    match (&d.sampled, &d.greedy, d.episodes) {
+        (Some(s), Some(g), Some(n)) => format!(
+            "H-ReIL {pick} at each decision: on {n} selection episodes (not the evaluation's) \
+             its mean reward was {:.2} greedy against {:.2} sampled, collisions {} against {} \
+             of difficult episodes.",
+            g.reward_mean,
+            s.reward_mean,
+            pct(g.collision_rate),
+            pct(s.collision_rate)
+        ),
+        _ => format!("H-ReIL {pick} at each decision, as the configuration says."),
+    }
+}
+
+fn pct(x: f64) -> String {
+    if x.is_finite() {
+        format!("{:.1} %", 100.0 * x)
+    } else {
+        "—".into()
+    }
+}
+
 /// Writes `out/results.json`.
 pub fn write_results(
     out: &Path,
@@ -69,6 +98,7 @@ pub fn write_results(
         "experts": obj(&|s| serde_json::Value::Object(summaries(&s.experts))),
         "modes": obj(&|s| serde_json::to_value(mode_checks(s)).unwrap_or_default()),
         "claims": obj(&|s| serde_json::to_value(&s.claims).unwrap_or_default()),
+        "decisions": obj(&|s| serde_json::to_value(&s.decision).unwrap_or_default()),
         "seed": config.seed,
         "config": config,
         "timings": outcome.timings,
@@ -185,6 +215,9 @@ pub fn write_report(
         r.push_str(&format!("## {}\n\n", s.name));
         let modes: Vec<&str> = s.modes.iter().map(String::as_str).collect();
         r.push_str(&evaluation::markdown_table(&s.results, &modes));
+        if let Some(d) = &s.decision {
+            r.push_str(&format!("\n{}\n", decision_line(d)));
+        }
         r.push_str("\nLearned modes against their experts (same episodes):\n\n");
         r.push_str(&modes_table(&mode_checks(s)));
         r.push_str("\nClaims:\n\n");

@@ -6,7 +6,7 @@ use crate::user_bail;
 use anyhow::Result;
 use nearmiss_hreil::camera_model::is_camera_model;
 use nearmiss_hreil::evaluation::{self, CameraModels, EvalConfig, MethodSummary, Models};
-use nearmiss_hreil::high_level_policy::run_paths;
+use nearmiss_hreil::high_level_policy::{run_paths, Decision};
 use nearmiss_scenarios::seeds::{Purpose, SeedPlan};
 use nearmiss_study::StudyConfig;
 use std::path::{Path, PathBuf};
@@ -58,9 +58,13 @@ pub struct Args {
     /// Allow a --seed whose episodes the study trained on.
     #[arg(long)]
     allow_training_episodes: bool,
-    /// H-ReIL takes its most probable mode at each decision instead of sampling its policy.
-    #[arg(long)]
+    /// H-ReIL takes its most probable mode at each decision (default: as its model card says;
+    /// a study records there which of the two drove better on its selection episodes).
+    #[arg(long, conflicts_with = "sampled")]
     greedy: bool,
+    /// H-ReIL samples its mode from its policy at each decision, as PPO trained it.
+    #[arg(long)]
+    sampled: bool,
     /// Replace RUN/eval/results.json even if it holds the study's results.
     #[arg(long)]
     overwrite: bool,
@@ -150,6 +154,11 @@ pub fn run(args: Args) -> Result<()> {
         Some(c) => evaluation::camera_methods(&scenario, c, &args.methods)?,
         None => evaluation::methods(&scenario, &models, &args.methods)?,
     };
+    let own_decision = match &camera {
+        Some(c) => c.hreil.as_ref(),
+        None => models.hreil.as_ref(),
+    }
+    .map(|h| h.decision);
     let study = args.run.as_deref().and_then(study_config);
     let default_seed = match &study {
         Some(c) => c.eval_seed(scenario.name()),
@@ -168,7 +177,13 @@ pub fn run(args: Args) -> Result<()> {
         }
     }
     let config = EvalConfig {
-        greedy: args.greedy,
+        decision: if args.greedy {
+            Some(Decision::Greedy)
+        } else if args.sampled {
+            Some(Decision::Sampled)
+        } else {
+            None
+        },
         episodes: args.episodes,
         seed,
         setting: args.setting.into(),
@@ -221,7 +236,7 @@ pub fn run(args: Args) -> Result<()> {
         "scenario": scenario.name(),
         "seed": seed,
         "episodes": args.episodes,
-        "greedy": args.greedy,
+        "decision": config.decision.or(own_decision).map(Decision::name),
         "methods": summaries,
     });
     let text = serde_json::to_string_pretty(&doc)?;

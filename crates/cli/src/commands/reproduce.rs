@@ -8,9 +8,22 @@ use nearmiss_study::claims::Verdict;
 use nearmiss_study::many::{run_seeds, seed_dir, SeedsSummary};
 use nearmiss_study::pipeline::{stage_count, StudyOutcome};
 use nearmiss_study::report::{mode_checks, verdict_mark};
-use nearmiss_study::{run_study, StudyConfig, StudyEvent, CAMERA_SCENARIOS, PAPER_SCENARIOS};
+use nearmiss_study::{
+    run_study, DecisionRule, StudyConfig, StudyEvent, CAMERA_SCENARIOS, PAPER_SCENARIOS,
+};
 use std::path::PathBuf;
 use std::sync::Arc;
+
+/// `--decision`'s values.
+#[derive(Clone, Copy, clap::ValueEnum)]
+enum DecisionArg {
+    /// Sampled from the policy, as PPO trained it.
+    Sampled,
+    /// The most probable mode.
+    Greedy,
+    /// Whichever earns the higher mean reward on the selection episodes.
+    Select,
+}
 
 /// Flags of `nearmiss reproduce`.
 #[derive(clap::Args)]
@@ -58,9 +71,16 @@ pub struct Args {
     /// Override the preset's evaluation episodes per method.
     #[arg(long, value_parser = crate::bounds::episodes)]
     eval_episodes: Option<u64>,
-    /// Override the preset's episodes that choose among CoIL restarts (--coil-restarts).
+    /// Override the preset's episodes that choose among CoIL restarts (--coil-restarts) and
+    /// H-ReIL's decision rule.
     #[arg(long, value_parser = crate::bounds::episodes)]
     selection_episodes: Option<u64>,
+    /// How H-ReIL picks its mode in evaluation (written into its model card): sampled from
+    /// its policy, greedy (the most probable mode), or select: whichever earns the higher
+    /// mean reward on the selection episodes (the state presets' default; the camera
+    /// preset samples).
+    #[arg(long, value_enum)]
+    decision: Option<DecisionArg>,
     /// Train SCENARIO's modes on the demonstrations in DIR (or DIR/SCENARIO) instead of its
     /// experts': the files people drove on `nearmiss serve`'s drive page, every mode's
     /// `MODE-PERSON.parquet` (repeatable). Such a scenario gets no noise injection or DAgger.
@@ -141,6 +161,13 @@ pub fn run(args: Args) -> Result<()> {
     }
     if let Some(n) = args.selection_episodes {
         config.selection_episodes = Some(n);
+    }
+    if let Some(d) = args.decision {
+        config.decision = match d {
+            DecisionArg::Sampled => DecisionRule::Sampled,
+            DecisionArg::Greedy => DecisionRule::Greedy,
+            DecisionArg::Select => DecisionRule::Select,
+        };
     }
     let trainings = std::iter::once(&mut config.imitation)
         .chain(std::iter::once(&mut config.plain_imitation))
