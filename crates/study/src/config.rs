@@ -268,7 +268,10 @@ impl StudyConfig {
     /// and collided more. Cross Traffic, Unprotected Turn and Merge train three CoIL networks
     /// and keep the one whose modes drive closest to their experts: with one, Cross Traffic's
     /// timid mode (+6 points) and Unprotected Turn's aggressive one (+12 and +14 points) fell
-    /// outside the bounds at two of five fresh seeds each. H-ReIL's decision rule is selected
+    /// outside the bounds at two of five fresh seeds each. Merge trains five: its restarts'
+    /// learned aggressive modes collided 0–6.5 points more often than the expert on the
+    /// selection episodes (mean +4, docs/imitation.md), and the kept one of three measured +6.4
+    /// on the evaluation episodes at one of five fresh seeds. H-ReIL's decision rule is selected
     /// (sampled or greedy, on the selection episodes): sampling the policy, as PPO trained it,
     /// beat its argmax in Cross Traffic and Wrong Direction at five seeds of the preset, and
     /// lost to it in Merge, Unprotected Turn and Halting Car, where the unlikely draw of the
@@ -326,7 +329,7 @@ impl StudyConfig {
             coil_restarts: BTreeMap::from([
                 ("cross-traffic".to_string(), 3),
                 ("unprotected-turn".to_string(), 3),
-                ("merge".to_string(), 3),
+                ("merge".to_string(), 5),
             ]),
             human_demonstrations: BTreeMap::new(),
             seeds: BTreeMap::new(),
@@ -408,6 +411,9 @@ impl StudyConfig {
         // one network, and three of its networks (58 million rows each with the switched
         // demonstrations) would train one at a time: one network there.
         c.coil_restarts.remove("cross-traffic");
+        // Merge's 80,000-episode aggressive modes were within the bounds at both fresh seeds
+        // with three restarts (−1.2 and −1.6 points); each takes minutes.
+        c.coil_restarts.insert("merge".into(), 3);
         c
     }
 }
