@@ -273,9 +273,10 @@ impl StudyConfig {
     /// selection episodes (mean +4, docs/imitation.md), and the kept one of three measured +6.4
     /// on the evaluation episodes at one of five fresh seeds. H-ReIL's decision rule is selected
     /// (sampled or greedy, on the selection episodes): sampling the policy, as PPO trained it,
-    /// beat its argmax in Cross Traffic and Wrong Direction at five seeds of the preset, and
-    /// lost to it in Merge, Unprotected Turn and Halting Car, where the unlikely draw of the
-    /// aggressive mode in a risky state caused most of H-ReIL's collisions (docs/hreil.md).
+    /// beat its argmax in Cross Traffic and Wrong Direction at five seeds of this preset (not
+    /// at two of the full one), and lost to it in Merge, Unprotected Turn and Halting Car,
+    /// where the unlikely draw of the aggressive mode in a risky state caused most of H-ReIL's
+    /// collisions (docs/hreil.md).
     pub fn quick(seed: u64) -> Self {
         let mut high_level = HighLevelConfig::default();
         high_level.ppo.total_timesteps = 200_000;
