@@ -20,6 +20,14 @@ fn trained_on(out: &Path, scenario: &str, model: &str) -> Vec<String> {
         .collect()
 }
 
+/// `nearmiss eval --scenario halting-car --run RUN EXTRA…`.
+fn eval_run(run: &Path, extra: &[&str]) -> Output {
+    let run = run.to_str().unwrap();
+    let mut args = vec!["eval", "--scenario", "halting-car", "--run", run];
+    args.extend_from_slice(extra);
+    nearmiss(&args)
+}
+
 fn tiny(out: &Path, seed: &str, extra: &[&str]) -> Output {
     let mut args = vec![
         "reproduce",
@@ -117,34 +125,23 @@ fn reproduce_writes_the_report_results_and_figures_and_resumes() {
     assert_eq!(e.status.code(), Some(2));
     assert!(stderr(&e).contains("halting-car"), "{}", stderr(&e));
     // eval of the run itself, as JSON.
-    let e = nearmiss(&[
-        "eval",
-        "--scenario",
-        "halting-car",
-        "--run",
-        run.to_str().unwrap(),
-        "--episodes",
-        "10",
-        "--json",
-        "--out",
-        out.join("e.json").to_str().unwrap(),
-    ]);
+    let e = eval_run(
+        &run,
+        &[
+            "--episodes",
+            "10",
+            "--json",
+            "--out",
+            out.join("e.json").to_str().unwrap(),
+        ],
+    );
     assert!(e.status.success(), "{}", stderr(&e));
     let j: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
     assert_eq!(j["methods"]["timid"]["episodes"], 10);
     // By default eval plays the study's own held-out episodes (the same numbers) and keeps
     // the study's eval/results.json.
     let own = std::fs::read(run.join("eval/results.json")).unwrap();
-    let e = nearmiss(&[
-        "eval",
-        "--scenario",
-        "halting-car",
-        "--run",
-        run.to_str().unwrap(),
-        "--episodes",
-        "20",
-        "--json",
-    ]);
+    let e = eval_run(&run, &["--episodes", "20", "--json"]);
     assert!(e.status.success(), "{}", stderr(&e));
     let j: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
     let eval_seed = &v["config"]["seeds"]["halting-car"]["evaluation[0]"];
@@ -208,32 +205,22 @@ fn reproduce_writes_the_report_results_and_figures_and_resumes() {
     let card = json(&run.join("models/hreil/model.json"));
     assert_eq!(card["decision"], d["kept"]);
     assert!(report.contains("H-ReIL ") && report.contains("on 40 selection episodes"));
-    let e = nearmiss(&[
-        "eval",
-        "--scenario",
-        "halting-car",
-        "--run",
-        run.to_str().unwrap(),
-        "--methods",
-        "hreil",
-        "--episodes",
-        "5",
-        "--json",
-        "--out",
-        out.join("d.json").to_str().unwrap(),
-    ]);
+    let e = eval_run(
+        &run,
+        &[
+            "--methods",
+            "hreil",
+            "--episodes",
+            "5",
+            "--json",
+            "--out",
+            out.join("d.json").to_str().unwrap(),
+        ],
+    );
     assert!(e.status.success(), "{}", stderr(&e));
     let j: serde_json::Value = serde_json::from_slice(&e.stdout).unwrap();
     assert_eq!(j["decision"], d["kept"]);
-    let e = nearmiss(&[
-        "eval",
-        "--scenario",
-        "halting-car",
-        "--run",
-        run.to_str().unwrap(),
-        "--greedy",
-        "--sampled",
-    ]);
+    let e = eval_run(&run, &["--greedy", "--sampled"]);
     assert_eq!(e.status.code(), Some(2), "{}", stderr(&e));
     let _ = std::fs::remove_dir_all(&out);
 }
@@ -399,10 +386,11 @@ fn merge_trains_its_coil_network_on_noise_injected_demonstrations_too() {
         il.len() == 2 && il.iter().all(|p| !p.contains("noisy-")),
         "{il:?}"
     );
-    // Three CoIL restarts, judged on the selection episodes; the kept one is `coil`.
+    // The quick preset's five CoIL restarts, judged on the selection episodes; the kept one
+    // is `coil`.
     let selection = json(&out.join("merge/models/coil-selection.json"));
     let runs = selection["runs"].as_array().unwrap();
-    assert_eq!(runs.len(), 3, "{selection}");
+    assert_eq!(runs.len(), 5, "{selection}");
     let config = json(&out.join("config.json"));
     assert_eq!(
         selection["selection_seed"], config["seeds"]["merge"]["selection[0]"],
