@@ -245,13 +245,11 @@ impl RunCore {
         }
         let decision = match decision {
             None => None,
-            Some("sampled") => Some(Decision::Sampled),
-            Some("greedy") => Some(Decision::Greedy),
-            Some(other) => {
-                return Err(PyValueError::new_err(format!(
-                    "decision must be 'sampled', 'greedy' or None (the model card's), got {other:?}"
-                )))
-            }
+            Some(name) => Some(Decision::from_name(name).ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "decision must be 'sampled', 'greedy' or None (the model card's), got {name:?}"
+                ))
+            })?),
         };
         let methods =
             evaluation::methods(&self.scenario, &self.models, &methods).map_err(eval_error)?;

@@ -505,11 +505,10 @@ fn run_one<E: DrivingEnv, M: Mode<E>>(
     loop {
         let mode = match method {
             Method::Hreil(_, own) => policy.as_deref_mut().map_or(0, |p| {
-                let obs = env.low_level().values();
-                match decision.unwrap_or(*own) {
-                    Decision::Greedy => p.greedy(obs),
-                    Decision::Sampled => p.sample(obs, switch_rng.random::<f64>()).0,
-                }
+                let u = switch_rng.random::<f64>();
+                decision
+                    .unwrap_or(*own)
+                    .pick(p, env.low_level().values(), u)
             }),
             Method::Mode(i) => *i,
             Method::Random => switch_rng.random_range(0..n_modes),

@@ -102,6 +102,23 @@ impl Decision {
             Decision::Greedy => "greedy",
         }
     }
+
+    /// The rule of that name, if there is one.
+    pub fn from_name(name: &str) -> Option<Self> {
+        [Decision::Sampled, Decision::Greedy]
+            .into_iter()
+            .find(|d| d.name() == name)
+    }
+
+    /// The mode `policy` picks for `obs`; `u`, uniform in [0, 1), is the draw a sampled
+    /// decision uses (callers draw it either way, so that their streams do not depend on the
+    /// rule).
+    pub fn pick(self, policy: &mut PpoPolicy, obs: &[f32], u: f64) -> usize {
+        match self {
+            Decision::Sampled => policy.sample(obs, u).0,
+            Decision::Greedy => policy.greedy(obs),
+        }
+    }
 }
 
 /// What a high-level policy reads at each decision.

@@ -78,12 +78,7 @@ impl Policy for Switched {
         if self.left == 0 {
             // Drawn either way, so that the modes' draws do not depend on the decision rule.
             let u = rng.random::<f64>();
-            let mode = match self.decision {
-                crate::high_level_policy::Decision::Sampled => {
-                    self.high_level.sample(&obs.values, u).0
-                }
-                crate::high_level_policy::Decision::Greedy => self.high_level.greedy(&obs.values),
-            };
+            let mode = self.decision.pick(&mut self.high_level, &obs.values, u);
             self.mode = mode.min(self.modes.len() - 1);
             self.left = self.decision_steps;
         }

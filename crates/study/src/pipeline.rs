@@ -946,33 +946,38 @@ impl ScenarioRun<'_> {
             decision_steps: None,
             record: 0,
         };
-        let names = vec!["hreil".to_string()];
-        let measure = |decision| -> Result<Metrics, StudyError> {
-            let r = if is_camera(&s) {
-                let models = CameraModels::load(&s, coil, None, Some(hreil))?;
-                let methods = evaluation::camera_methods(&s, &models, &names)?;
-                evaluation::evaluate_camera(&s, &models, &methods, &cfg(decision))?
-            } else {
-                let models = Models::load(&s, Some(coil), None, Some(hreil))?;
-                let methods = evaluation::methods(&s, &models, &names)?;
-                evaluation::evaluate(&s, &models, &methods, &cfg(decision))?
-            };
-            Ok(r.first().map_or_else(Metrics::unavailable, |m| m.metrics))
+        let fixed = |kept| DecisionChoice {
+            rule: self.config.decision,
+            kept,
+            selection_seed: None,
+            episodes: None,
+            sampled: None,
+            greedy: None,
         };
         let choice = match self.config.decision {
-            DecisionRule::Sampled | DecisionRule::Greedy => DecisionChoice {
-                rule: self.config.decision,
-                kept: if self.config.decision == DecisionRule::Greedy {
-                    Decision::Greedy
-                } else {
-                    Decision::Sampled
-                },
-                selection_seed: None,
-                episodes: None,
-                sampled: None,
-                greedy: None,
-            },
+            DecisionRule::Sampled => fixed(Decision::Sampled),
+            DecisionRule::Greedy => fixed(Decision::Greedy),
             DecisionRule::Select => {
+                // The models are loaded once; each rule drives the same selection episodes.
+                let names = vec!["hreil".to_string()];
+                let camera = is_camera(&s)
+                    .then(|| CameraModels::load(&s, coil, None, Some(hreil)))
+                    .transpose()?;
+                let state = match camera {
+                    Some(_) => Models::default(),
+                    None => Models::load(&s, Some(coil), None, Some(hreil))?,
+                };
+                let methods = match &camera {
+                    Some(c) => evaluation::camera_methods(&s, c, &names)?,
+                    None => evaluation::methods(&s, &state, &names)?,
+                };
+                let measure = |decision| -> Result<Metrics, StudyError> {
+                    let r = match &camera {
+                        Some(c) => evaluation::evaluate_camera(&s, c, &methods, &cfg(decision))?,
+                        None => evaluation::evaluate(&s, &state, &methods, &cfg(decision))?,
+                    };
+                    Ok(r.first().map_or_else(Metrics::unavailable, |m| m.metrics))
+                };
                 let sampled = measure(Decision::Sampled)?;
                 (self.on_event)(StudyEvent::Progress(
                     0.5,
