@@ -311,7 +311,11 @@ impl StudyConfig {
             imitation,
             scenario_imitation: BTreeMap::from([("merge".to_string(), merge)]),
             high_level,
-            eval_episodes: 1_000,
+            // At 1,000 episodes (about 500 difficult) a method that collides in 0.4 % of them
+            // collides twice, which no exact test tells from never: "H-ReIL collides less than
+            // IL" was inconclusive against an IL network that drove like a slower Timid. 5,000
+            // cost about 6 s a scenario.
+            eval_episodes: 5_000,
             selection_episodes: Some(3_000),
             completion_runs: 500,
             recorded_episodes: 40,
@@ -400,8 +404,13 @@ impl StudyConfig {
         };
         c.scenario_imitation = BTreeMap::from([(
             "merge".to_string(),
+            // Merge has 51.7 million rows: at the default 500,000 samples per epoch its 30
+            // epochs saw about a third of them, and at two fresh seeds one restart in six
+            // learned an aggressive mode 6.8–16.9 points above its expert. With 1,000,000 the
+            // three restarts at seed 3907 came within +1.0…+2.8 (docs/hreil.md).
             TrainConfig {
                 keyframe_weight: Some(MERGE_KEYFRAME_WEIGHT),
+                samples_per_epoch: 1_000_000,
                 ..c.imitation.clone()
             },
         )]);
