@@ -263,9 +263,19 @@ fn reproduce_at_many_seeds_summarises_them() {
     for c in claims {
         assert_eq!(c["verdicts"].as_array().unwrap().len(), 2);
     }
+    // The quick preset selects H-ReIL's decision rule: each seed's choice is tallied.
+    let decisions = s["scenarios"][0]["decisions"].as_array().unwrap();
+    assert_eq!(decisions.len(), 2);
+    for (d, seed) in decisions.iter().zip([3, 9]) {
+        let r = json(&out.join(format!("seed-{seed}/results.json")));
+        assert_eq!(*d, r["decisions"]["halting-car"]["kept"], "seed {seed}");
+        assert!(d == "sampled" || d == "greedy", "{d}");
+    }
     let md = std::fs::read_to_string(out.join("summary.md")).unwrap();
     assert!(
-        md.contains("at 2 seeds") && md.contains("## halting-car"),
+        md.contains("at 2 seeds")
+            && md.contains("## halting-car")
+            && md.contains("H-ReIL's decision rule (chosen on the selection episodes): greedy at"),
         "{md}"
     );
     // A resume with other seeds is refused.

@@ -478,7 +478,8 @@ mod tests {
         let mut older = serde_json::to_value(&quick).unwrap();
         older.as_object_mut().unwrap().remove("selection_episodes");
         let older: StudyConfig = serde_json::from_value(older).unwrap();
-        assert_eq!(older.selection_episodes(), 1_000);
+        assert_eq!(older.selection_episodes(), 5_000);
+        assert_eq!(older.selection_episodes(), older.eval_episodes);
     }
 
     #[test]

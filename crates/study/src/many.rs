@@ -8,8 +8,9 @@
 use crate::claims::{spread, tally, Claim, Spread, Verdict, VerdictCounts};
 use crate::config::{StudyConfig, METHODS};
 use crate::modes::ModeCheck;
-use crate::pipeline::{io, run_study, StudyError, StudyEvent, StudyOutcome};
+use crate::pipeline::{io, run_study, DecisionChoice, StudyError, StudyEvent, StudyOutcome};
 use crate::report::{mode_checks, verdict_mark};
+use nearmiss_hreil::high_level_policy::Decision;
 use nearmiss_metrics::Metrics;
 use serde::Serialize;
 use std::collections::BTreeMap;
@@ -73,6 +74,9 @@ pub struct ScenarioAcrossSeeds {
     pub methods: Vec<MethodAcrossSeeds>,
     /// Per mode.
     pub modes: Vec<ModeAcrossSeeds>,
+    /// How H-ReIL picked its mode at each seed, in the seeds' order (`None`: the study did not
+    /// decide, so its card samples, or the scenario is missing at that seed).
+    pub decisions: Vec<Option<Decision>>,
 }
 
 /// The whole multi-seed outcome.
@@ -98,6 +102,8 @@ pub struct ScenarioRecord {
     pub claims: Vec<Claim>,
     /// The learned modes against their experts.
     pub modes: Vec<ModeCheck>,
+    /// How H-ReIL picks its mode, where the study decided it.
+    pub decision: Option<Decision>,
 }
 
 /// One study (one master seed), as the summary sees it.
@@ -120,6 +126,8 @@ struct ResultsFile {
     #[serde(default)]
     modes: BTreeMap<String, Vec<ModeCheck>>,
     claims: BTreeMap<String, Vec<Claim>>,
+    #[serde(default)]
+    decisions: BTreeMap<String, DecisionChoice>,
     seed: u64,
     config: StudyConfig,
     seconds: f64,
@@ -142,6 +150,7 @@ impl StudyRecord {
                         .collect(),
                     claims: s.claims.clone(),
                     modes: mode_checks(s),
+                    decision: s.decision.as_ref().map(|d| d.kept),
                 })
                 .collect(),
             seconds: outcome.seconds,
@@ -192,6 +201,7 @@ impl StudyRecord {
                 Ok(ScenarioRecord {
                     claims: r.claims.get(&name).cloned().unwrap_or_default(),
                     modes: r.modes.get(&name).cloned().unwrap_or_default(),
+                    decision: r.decisions.get(&name).map(|d| d.kept),
                     methods,
                     name,
                 })
@@ -372,6 +382,10 @@ pub fn summarise(records: &[StudyRecord]) -> SeedsSummary {
             claims,
             methods,
             modes,
+            decisions: records
+                .iter()
+                .map(|r| at(r).and_then(|s| s.decision))
+                .collect(),
         });
     }
     SeedsSummary {
@@ -478,6 +492,23 @@ pub fn summary_markdown(config: &StudyConfig, summary: &SeedsSummary) -> String 
                 m.within_bounds,
                 fmt_spread(&m.collision_delta_pp, 1.0, 1),
                 fmt_spread(&m.time_delta_pct, 1.0, 1)
+            ));
+        }
+        if s.decisions.iter().any(Option::is_some) {
+            let greedy = s
+                .decisions
+                .iter()
+                .filter(|d| **d == Some(Decision::Greedy))
+                .count();
+            let per: Vec<&str> = s
+                .decisions
+                .iter()
+                .map(|d| d.map_or("–", Decision::name))
+                .collect();
+            r.push_str(&format!(
+                "\nH-ReIL's decision rule (chosen on the selection episodes): greedy at {greedy} \
+                 of {k} seeds ({}).\n",
+                per.join(", ")
             ));
         }
         r.push('\n');
