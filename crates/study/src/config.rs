@@ -405,9 +405,10 @@ impl StudyConfig {
         c.scenario_imitation = BTreeMap::from([(
             "merge".to_string(),
             // Merge has 51.7 million rows: at the default 500,000 samples per epoch its 30
-            // epochs saw about a third of them, and at two fresh seeds one restart in six
-            // learned an aggressive mode 6.8–16.9 points above its expert. With 1,000,000 the
-            // three restarts at seed 3907 came within +1.0…+2.8 (docs/hreil.md).
+            // epochs saw about a third of them, and at two fresh seeds four restarts of six
+            // learned an aggressive mode 6.0–16.9 points above its expert. With 1,000,000 the
+            // three restarts came within +1.0…+2.8 at seed 3907 and +0.7…+2.3 at 24593
+            // (docs/hreil.md).
             TrainConfig {
                 keyframe_weight: Some(MERGE_KEYFRAME_WEIGHT),
                 samples_per_epoch: 1_000_000,
