@@ -325,9 +325,13 @@ impl StudyConfig {
                 "cross-traffic".to_string(),
                 "wrong-direction".to_string(),
             ]),
+            // Unprotected Turn at 1,000,000 left one fresh seed's policy (51413) taking the
+            // aggressive mode into 0.7 % of difficult episodes, no fewer than IL's 0.5 %; at
+            // 3,000,000 it collided in none of them (mean reward −13.28 against −16.46;
+            // docs/hreil.md).
             high_level_timesteps: BTreeMap::from([
                 ("merge".to_string(), 1_000_000),
-                ("unprotected-turn".to_string(), 1_000_000),
+                ("unprotected-turn".to_string(), 3_000_000),
             ]),
             high_level_restarts: 3,
             decision: DecisionRule::Select,
