@@ -326,8 +326,8 @@ impl StudyConfig {
                 "wrong-direction".to_string(),
             ]),
             // Unprotected Turn at 1,000,000 left one fresh seed's policy (51413) taking the
-            // aggressive mode into 0.7 % of difficult episodes, no fewer than IL's 0.5 %; at
-            // 3,000,000 it collided in none of them (mean reward −13.28 against −16.46;
+            // aggressive mode into 0.4 % of difficult episodes, no fewer than IL's 0.5 %; at
+            // 3,000,000 it collided in none of them (mean reward −13.28 against −15.41;
             // docs/hreil.md).
             high_level_timesteps: BTreeMap::from([
                 ("merge".to_string(), 1_000_000),
