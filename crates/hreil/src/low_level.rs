@@ -7,8 +7,8 @@
 //! of every mode) and `checkpoints/` (for `--resume`).
 
 use nearmiss_learn::{
-    default_device, load_inference, train, Checkpointing, Dataset, Heads, InferenceMlp,
-    NetworkShape, Normalizer, Progress, TrainConfig, Trained,
+    load_inference, train, Checkpointing, Dataset, Heads, InferenceMlp, NetworkShape, Normalizer,
+    Progress, TrainConfig, Trained,
 };
 use nearmiss_scenarios::{Observation, Policy, Scenario};
 use nearmiss_sim::Control;
@@ -198,14 +198,7 @@ pub fn train_low_level(
         resume,
         provenance: Some(&provenance),
     };
-    let trained = train(
-        ds,
-        &heads,
-        config,
-        &default_device(),
-        checkpointing,
-        on_progress,
-    )?;
+    let trained = train(ds, &heads, config, checkpointing, on_progress)?;
     let kept = &trained.log[trained
         .best_epoch
         .saturating_sub(1)

@@ -5,13 +5,16 @@
 //! hundred rows. At that size burn's per-operation dispatch, autodiff graph, allocations and
 //! thread hand-offs were most of PPO's update time (profile of `nearmiss bench ppo`: its matrix
 //! kernel 12 %, scheduler and thread wake-ups about 25 %). Here a minibatch's forward and
-//! backward pass are a dozen matrix products (`matrixmultiply`'s sgemm, which takes transposed
-//! operands as strides) and the loss gradient is written out. The tests check the gradient
+//! backward pass are a dozen matrix products ([`crate::dense`]) and the loss gradient is
+//! written out. The tests check the gradient
 //! against burn's autodiff of the same loss.
 //!
 //! A minibatch is always cut into [`SHARDS`] fixed halves whose gradients are summed in a fixed
 //! order, so the result is the same whatever the number of threads.
 
+pub use crate::adam::Adam;
+use crate::dense;
+pub use crate::dense::LayerSlot;
 use crate::ppo::Activation;
 use nearmiss_parallel::SpinPool;
 use rand_chacha::ChaCha8Rng;
@@ -19,30 +22,6 @@ use serde::{Deserialize, Serialize};
 
 /// Parts a minibatch is cut into for the gradient (run in parallel, summed in order).
 pub const SHARDS: usize = 2;
-
-/// Where a dense layer's weights (row-major `inputs × outputs`) and biases sit in the flat
-/// parameter vector.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
-pub struct LayerSlot {
-    /// Input width.
-    pub inputs: usize,
-    /// Output width.
-    pub outputs: usize,
-    /// Offset of the weights.
-    pub weight: usize,
-    /// Offset of the biases.
-    pub bias: usize,
-}
-
-impl LayerSlot {
-    /// The layer's weights and biases in `params`.
-    pub fn split<'a>(&self, params: &'a [f32]) -> (&'a [f32], &'a [f32]) {
-        (
-            &params[self.weight..self.weight + self.inputs * self.outputs],
-            &params[self.bias..self.bias + self.outputs],
-        )
-    }
-}
 
 /// The actor (observation → action logits) and the critic (observation → value), each with two
 /// hidden layers.
@@ -120,87 +99,6 @@ impl LossTerms {
         self.total += o.total;
         self.approx_kl += o.approx_kl;
         self.clip_fraction += o.clip_fraction;
-    }
-}
-
-/// `c = a·b + beta·c` for `m × k` `a` and `k × n` `b`, both row-major, either one optionally
-/// stored transposed (`a` as `k × m`, `b` as `n × k`); `c` is row-major `m × n`.
-///
-/// Two libraries, by shape, each where it was measured faster on these networks (one
-/// 256-row shard, 2×64 layers, on the project's 2-core AVX2 machine): the `gemm` crate
-/// everywhere (the 64×64 layers 20 % faster, the one-column critic output 4× faster), but
-/// `matrixmultiply` for products whose inner dimension is 1 or 2 (the gradient through the
-/// output layer: 3.6 µs against 11.6). Which one runs depends only on the shape, so the
-/// results do not depend on the thread count.
-#[allow(clippy::too_many_arguments)]
-fn gemm(
-    m: usize,
-    k: usize,
-    n: usize,
-    a: &[f32],
-    a_transposed: bool,
-    b: &[f32],
-    b_transposed: bool,
-    beta: f32,
-    c: &mut [f32],
-) {
-    if m == 0 || n == 0 {
-        return;
-    }
-    assert!(
-        a.len() >= m * k && b.len() >= k * n && c.len() >= m * n,
-        "gemm shapes"
-    );
-    let (rsa, csa) = if a_transposed { (1, m) } else { (k, 1) };
-    let (rsb, csb) = if b_transposed { (1, k) } else { (n, 1) };
-    // SAFETY (both calls): with the strides above, the largest offsets read are
-    // (m−1)·rsa + (k−1)·csa < m·k and (k−1)·rsb + (n−1)·csb < k·n, and the largest written
-    // (m−1)·n + n−1 < m·n; the asserts check the lengths. `c` does not alias `a` or `b` (a
-    // `&mut` borrow).
-    if k <= 2 {
-        unsafe {
-            matrixmultiply::sgemm(
-                m,
-                k,
-                n,
-                1.0,
-                a.as_ptr(),
-                rsa as isize,
-                csa as isize,
-                b.as_ptr(),
-                rsb as isize,
-                csb as isize,
-                beta,
-                c.as_mut_ptr(),
-                n as isize,
-                1,
-            );
-        }
-        return;
-    }
-    // `gemm` computes dst = alpha·dst + beta·lhs·rhs (dst not read when `read_dst` is false).
-    unsafe {
-        ::gemm::gemm(
-            m,
-            n,
-            k,
-            c.as_mut_ptr(),
-            1,
-            n as isize,
-            beta != 0.0,
-            a.as_ptr(),
-            csa as isize,
-            rsa as isize,
-            b.as_ptr(),
-            csb as isize,
-            rsb as isize,
-            beta,
-            1.0,
-            false,
-            false,
-            false,
-            ::gemm::Parallelism::None,
-        );
     }
 }
 
@@ -322,35 +220,10 @@ impl ActorCritic {
         out: &mut Vec<f32>,
     ) {
         let [h0, h1] = hidden;
-        self.dense(&layers[0], x, rows, h0, true);
-        self.dense(&layers[1], h0, rows, h1, true);
-        self.dense(&layers[2], h1, rows, out, false);
-    }
-
-    /// `out = act(input · W + b)` for one layer (no activation on an output layer).
-    fn dense(&self, slot: &LayerSlot, input: &[f32], rows: usize, out: &mut Vec<f32>, act: bool) {
-        let (w, b) = slot.split(&self.params);
-        out.clear();
-        for _ in 0..rows {
-            out.extend_from_slice(b);
-        }
-        gemm(
-            rows,
-            slot.inputs,
-            slot.outputs,
-            input,
-            false,
-            w,
-            false,
-            1.0,
-            out,
-        );
-        if act {
-            match self.activation {
-                Activation::Relu => out.iter_mut().for_each(|v| *v = v.max(0.0)),
-                Activation::Tanh => out.iter_mut().for_each(|v| *v = v.tanh()),
-            }
-        }
+        let (p, act) = (&self.params, Some(self.activation));
+        dense::forward(&layers[0], p, x, rows, h0, act);
+        dense::forward(&layers[1], p, h0, rows, h1, act);
+        dense::forward(&layers[2], p, h1, rows, out, None);
     }
 
     /// Backpropagates `d_out` (`rows × outputs`) through `layers`, adding the parameter
@@ -368,70 +241,13 @@ impl ActorCritic {
         grad: &mut [f32],
     ) {
         let [d0, d1] = d_hidden;
-        self.dense_backward(
-            &layers[2],
-            &hidden[1],
-            rows,
-            d_out,
-            grad,
-            Some((d1, &hidden[1])),
-        );
-        self.dense_backward(
-            &layers[1],
-            &hidden[0],
-            rows,
-            d1,
-            grad,
-            Some((d0, &hidden[0])),
-        );
-        self.dense_backward(&layers[0], x, rows, d0, grad, None);
-    }
-
-    /// One layer of [`backward`](Self::backward): `dW += inputᵀ · upstream`, `db += Σ_rows
-    /// upstream`, and, if asked, the gradient with respect to the pre-activation that produced
-    /// `input` (= `activated`): `upstream · Wᵀ ⊙ act′`.
-    fn dense_backward(
-        &self,
-        slot: &LayerSlot,
-        input: &[f32],
-        rows: usize,
-        upstream: &[f32],
-        grad: &mut [f32],
-        d_input: Option<(&mut Vec<f32>, &[f32])>,
-    ) {
-        let (w, _) = slot.split(&self.params);
-        let (i, o) = (slot.inputs, slot.outputs);
-        gemm(
-            i,
-            rows,
-            o,
-            input,
-            true,
-            upstream,
-            false,
-            1.0,
-            &mut grad[slot.weight..slot.weight + i * o],
-        );
-        let gb = &mut grad[slot.bias..slot.bias + o];
-        for row in upstream.chunks_exact(o).take(rows) {
-            gb.iter_mut().zip(row).for_each(|(g, u)| *g += u);
-        }
-        if let Some((d, activated)) = d_input {
-            d.clear();
-            d.resize(rows * i, 0.0);
-            gemm(rows, o, i, upstream, false, w, true, 0.0, d);
-            match self.activation {
-                // A select, not a branch, so that it vectorises.
-                Activation::Relu => d
-                    .iter_mut()
-                    .zip(activated)
-                    .for_each(|(g, &h)| *g = if h > 0.0 { *g } else { 0.0 }),
-                Activation::Tanh => d
-                    .iter_mut()
-                    .zip(activated)
-                    .for_each(|(g, &h)| *g *= 1.0 - h * h),
-            }
-        }
+        let (p, act) = (&self.params, self.activation);
+        d1.resize(rows * layers[2].inputs, 0.0);
+        d0.resize(rows * layers[1].inputs, 0.0);
+        let (h0, h1) = (&hidden[0], &hidden[1]);
+        dense::backward(&layers[2], p, h1, rows, d_out, grad, Some((d1, h1)), act);
+        dense::backward(&layers[1], p, h0, rows, d1, grad, Some((d0, h0)), act);
+        dense::backward(&layers[0], p, x, rows, d0, grad, None, act);
     }
 
     /// PPO's loss on the rows `rows` of `mb`, as sums divided by `total_rows` (so that the
@@ -593,51 +409,6 @@ pub fn clip_global_norm(grad: &mut [f32], max_norm: f64) -> f64 {
         grad.iter_mut().for_each(|g| *g = (*g as f64 * coef) as f32);
     }
     norm
-}
-
-/// Adam (Kingma & Ba) as PyTorch computes it, with CleanRL's ε = 1e-5.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-pub struct Adam {
-    /// First-moment estimates.
-    pub m: Vec<f32>,
-    /// Second-moment estimates.
-    pub v: Vec<f32>,
-    /// Steps taken.
-    pub t: u64,
-}
-
-impl Adam {
-    const BETA1: f64 = 0.9;
-    const BETA2: f64 = 0.999;
-    const EPS: f32 = 1e-5;
-
-    /// Fresh moments for `n` parameters.
-    pub fn new(n: usize) -> Self {
-        Self {
-            m: vec![0.0; n],
-            v: vec![0.0; n],
-            t: 0,
-        }
-    }
-
-    /// One step of size `lr` along `grad`.
-    pub fn step(&mut self, params: &mut [f32], grad: &[f32], lr: f64) {
-        self.t += 1;
-        let (b1, b2) = (Self::BETA1 as f32, Self::BETA2 as f32);
-        let bc1 = 1.0 - Self::BETA1.powi(self.t as i32);
-        let bc2_sqrt = (1.0 - Self::BETA2.powi(self.t as i32)).sqrt() as f32;
-        let step = (lr / bc1) as f32;
-        for (((p, &g), m), v) in params
-            .iter_mut()
-            .zip(grad)
-            .zip(&mut self.m)
-            .zip(&mut self.v)
-        {
-            *m = b1 * *m + (1.0 - b1) * g;
-            *v = b2 * *v + (1.0 - b2) * g * g;
-            *p -= step * *m / (v.sqrt() / bc2_sqrt + Self::EPS);
-        }
-    }
 }
 
 /// A `rows × cols` row-major matrix whose columns (if rows ≥ cols) or rows are orthonormal,
@@ -842,16 +613,6 @@ mod tests {
         clip_global_norm(&mut g, 0.5);
         let n = (g[0] * g[0] + g[1] * g[1]).sqrt();
         assert!((n - 0.5).abs() < 1e-5 && (g[0] / g[1] - 0.75).abs() < 1e-6);
-    }
-
-    /// Adam's first step moves every parameter by about the learning rate against its
-    /// gradient's sign (the bias corrections cancel the moments' zero start).
-    #[test]
-    fn adam_first_step_is_the_learning_rate() {
-        let mut p = vec![1.0f32, 1.0, 1.0];
-        let mut adam = Adam::new(3);
-        adam.step(&mut p, &[0.5, -2.0, 0.0], 0.01);
-        assert!((p[0] - 0.99).abs() < 1e-4 && (p[1] - 1.01).abs() < 1e-4 && p[2] == 1.0);
     }
 
     #[test]

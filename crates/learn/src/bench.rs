@@ -12,10 +12,16 @@ use std::time::Instant;
 pub struct LearnBench {
     /// Observation width used.
     pub inputs: usize,
-    /// Training samples per second (Adam, batch 256, the default network).
+    /// Training samples per second (Adam, batch 256, the default network): the trainer's
+    /// whole epoch on the hand-written gradient, shuffling and validation included.
     pub train_samples_per_sec: f64,
-    /// One Adam step at batch 256, microseconds.
+    /// One Adam step at batch 256, microseconds (the same epoch).
     pub train_step_us: f64,
+    /// The baseline measured in the same run: Adam steps of burn's autodiff on the same
+    /// network and batches (how the trainer computed them before), samples per second.
+    pub burn_train_samples_per_sec: f64,
+    /// `train_samples_per_sec / burn_train_samples_per_sec`.
+    pub train_speedup: f64,
     /// burn forward of a batch of 256, microseconds.
     pub burn_forward_256_us: f64,
     /// The hand-written forward of a batch of 256 (one sample at a time), microseconds.
@@ -47,21 +53,15 @@ pub fn measure(inputs: usize, samples: usize) -> LearnBench {
         validation_fraction: 0.05,
         ..Default::default()
     };
+    let burn_train_samples_per_sec = burn_training(&ds, &config, samples.min(100_000));
     let heads = Heads {
         branches: 2,
         low: vec![-0.5, -3.5],
         high: vec![0.5, 2.0],
     };
     let start = Instant::now();
-    let trained = train(
-        &ds,
-        &heads,
-        &config,
-        &crate::default_device(),
-        Checkpointing::default(),
-        |_| {},
-    )
-    .expect("synthetic data trains");
+    let trained = train(&ds, &heads, &config, Checkpointing::default(), |_| {})
+        .expect("synthetic data trains");
     let train_secs = start.elapsed().as_secs_f64();
     let train_samples_per_sec = trained.log[0].samples_per_sec;
     let steps = samples.div_ceil(config.batch_size) as f64;
@@ -110,11 +110,61 @@ pub fn measure(inputs: usize, samples: usize) -> LearnBench {
         inputs,
         train_samples_per_sec,
         train_step_us: train_secs * 1e6 / steps,
+        burn_train_samples_per_sec,
+        train_speedup: train_samples_per_sec / burn_train_samples_per_sec,
         burn_forward_256_us,
         fast_forward_256_us,
         fast_forward_1_us: fast_forward_256_us / 256.0,
         batched_forward_256_us,
     }
+}
+
+/// Adam steps of burn's autodiff on the default network over the first `samples` rows of
+/// `ds` (two branches, batches of `config.batch_size`), samples per second.
+fn burn_training(ds: &Dataset, config: &TrainConfig, samples: usize) -> f64 {
+    use crate::network::branched_l1_loss;
+    use burn::optim::{AdamConfig, GradientsParams};
+    let (d, a, n) = (ds.inputs, ds.outputs, config.batch_size);
+    let shape = NetworkShape {
+        inputs: d,
+        trunk_hidden: config.trunk_hidden,
+        branch_hidden: config.branch_hidden,
+        branches: 2,
+        output_low: vec![-0.5, -3.5],
+        output_high: vec![0.5, 2.0],
+    };
+    let device = crate::default_device().autodiff();
+    let mut net = BranchedMlp::new(&shape, 1, &device);
+    let mut optim = AdamConfig::new().init();
+    let scale = Tensor::<2>::from_data(TensorData::new(vec![1.0f32; a], [1, a]), &device);
+    let batches = (samples / n).max(1);
+    let start = Instant::now();
+    for k in 0..batches {
+        let rows = (k * n..(k + 1) * n).map(|r| r % ds.len());
+        let (mut bx, mut by, mut masks) = (Vec::new(), Vec::new(), vec![vec![0f32; n]; 2]);
+        for (j, r) in rows.enumerate() {
+            bx.extend_from_slice(&ds.x[r * d..(r + 1) * d]);
+            by.extend_from_slice(&ds.y[r * a..(r + 1) * a]);
+            masks[ds.branch[r] as usize][j] = 1.0;
+        }
+        let tm: Vec<(Tensor<2>, usize)> = masks
+            .into_iter()
+            .map(|m| {
+                let c = m.iter().filter(|&&v| v > 0.0).count();
+                (
+                    Tensor::<2>::from_data(TensorData::new(m, [n, 1]), &device),
+                    c,
+                )
+            })
+            .collect();
+        let tx = Tensor::<2>::from_data(TensorData::new(bx, [n, d]), &device);
+        let ty = Tensor::<2>::from_data(TensorData::new(by, [n, a]), &device);
+        let loss = branched_l1_loss(&net.forward_all(tx), &ty, &tm, &scale);
+        black_box(loss.clone().into_scalar::<f32>());
+        let grads = GradientsParams::from_grads(loss.backward(), &net);
+        net = optim.step(config.learning_rate, net, grads);
+    }
+    (batches * n) as f64 / start.elapsed().as_secs_f64()
 }
 
 /// What was measured of a [`crate::camera_network::CameraNetwork`] on one device.

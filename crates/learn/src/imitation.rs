@@ -5,12 +5,12 @@
 //! The trainer sees only tensors: inputs, target outputs, a branch index and a group id per
 //! sample. What they mean (observations, actions, modes, episodes) is the caller's business.
 
+use crate::adam::Adam;
+use crate::branched_gradient::{sort_batch, FlatBranchedMlp, SortedBatch, Workspace};
 use crate::checkpoint::{self, Checkpoint};
 use crate::error::LearnError;
 use crate::inference::InferenceMlp;
-use crate::network::{branched_l1_loss, BranchedMlp, NetworkShape};
-use burn::optim::{AdamConfig, GradientsParams};
-use burn::prelude::*;
+use crate::network::{BranchedMlp, NetworkShape};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -348,7 +348,6 @@ pub fn train(
     data: &Dataset,
     heads: &Heads,
     config: &TrainConfig,
-    device: &Device,
     checkpoints: Checkpointing<'_>,
     mut on_progress: impl FnMut(Progress),
 ) -> Result<Trained, LearnError> {
@@ -400,7 +399,9 @@ pub fn train(
         output_low: low.to_vec(),
         output_high: high.to_vec(),
     };
-    let device = device.clone().autodiff();
+    // Training runs on the hand-written gradient (branched_gradient.rs); burn holds the
+    // initialisation and writes the weights.
+    let device = crate::default_device();
     let mut net = BranchedMlp::new(&shape, config.seed, &device);
     let mut state = Checkpoint::default();
     let provenance = match checkpoint_dir {
@@ -417,7 +418,11 @@ pub fn train(
         state = checkpoint::load(dir, &shape, config, &provenance)?;
         net = checkpoint::weights_into(net, &state.weights)?;
     }
-    let mut optim = AdamConfig::new().init();
+    let mut flat = FlatBranchedMlp::from_network(&net, &shape);
+    // A resumed run starts Adam's moments afresh (the checkpoint holds weights, not moments).
+    let mut optim = Adam::new(flat.params.len());
+    let (mut ws, mut grad) = (Workspace::default(), Vec::new());
+    let (mut bx, mut by, mut starts) = (Vec::new(), Vec::new(), Vec::new());
 
     // Normalised inputs, once.
     let mut x = data.x.clone();
@@ -447,7 +452,6 @@ pub fn train(
             })
             .collect(),
     };
-    let scale = Tensor::<2>::from_data(TensorData::new(weights, [1, a]), &device);
     let train_rows = weighted_rows(train_rows, data, config)?;
     let per_epoch = config.samples_per_epoch.min(train_rows.len()).max(1);
     let batches = per_epoch.div_ceil(config.batch_size);
@@ -465,39 +469,32 @@ pub fn train(
         let order = epoch_order(&train_rows, config.seed, epoch, per_epoch);
         let mut loss_sum = 0.0;
         for (bi, chunk) in order.chunks(config.batch_size).enumerate() {
-            let n = chunk.len();
-            let mut bx = Vec::with_capacity(n * d);
-            let mut by = Vec::with_capacity(n * a);
-            let mut masks = vec![vec![0f32; n]; branches];
-            let mut counts = vec![0usize; branches];
-            for (k, &r) in chunk.iter().enumerate() {
-                bx.extend_from_slice(&x[r * d..(r + 1) * d]);
-                by.extend_from_slice(&data.y[r * a..(r + 1) * a]);
-                let b = data.branch[r] as usize;
-                masks[b][k] = 1.0;
-                counts[b] += 1;
-            }
-            let tx = Tensor::<2>::from_data(TensorData::new(bx, [n, d]), &device);
-            let ty = Tensor::<2>::from_data(TensorData::new(by, [n, a]), &device);
-            let tm: Vec<(Tensor<2>, usize)> = masks
-                .into_iter()
-                .zip(counts)
-                .map(|(m, c)| {
-                    (
-                        Tensor::<2>::from_data(TensorData::new(m, [n, 1]), &device),
-                        c,
-                    )
-                })
-                .collect();
-            let loss = branched_l1_loss(&net.forward_all(tx), &ty, &tm, &scale);
-            let value = loss.clone().into_scalar::<f32>() as f64;
+            let layout = (d, a, branches);
+            sort_batch(
+                chunk,
+                &x,
+                &data.y,
+                &data.branch,
+                layout,
+                &mut bx,
+                &mut by,
+                &mut starts,
+            );
+            let batch = SortedBatch {
+                x: &bx,
+                y: &by,
+                starts: &starts,
+            };
+            let value = flat.gradient(&batch, &weights, &mut ws, &mut grad);
             if !value.is_finite() {
                 return Err(LearnError::Diverged { epoch });
             }
             loss_sum += value;
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
-            let lr = learning_rate(config, epoch, batches, bi);
-            net = optim.step(lr, net, grads);
+            optim.step(
+                &mut flat.params,
+                &grad,
+                learning_rate(config, epoch, batches, bi),
+            );
             if bi % 64 == 0 || bi + 1 == batches {
                 on_progress(Progress::Batch(
                     epoch,
@@ -507,7 +504,7 @@ pub fn train(
                 ));
             }
         }
-        let fast = InferenceMlp::from_network(&net, &shape);
+        let fast = flat.inference();
         let validation_l1 = validate(&fast, &x, data, &val_rows, branches);
         let present: Vec<f64> = validation_l1
             .iter()
@@ -525,7 +522,7 @@ pub fn train(
             samples_per_sec: per_epoch as f64 / seconds,
         });
         on_progress(Progress::Epoch(epoch, validation_loss));
-        let weights = checkpoint::weights_bytes(&net)?;
+        let weights = checkpoint::weights_bytes(&flat.to_network(&device))?;
         if state.record_epoch(epoch, validation_loss, weights, config.min_improvement) {
             best = Some((fast, state.weights.clone()));
         }
@@ -641,6 +638,7 @@ fn validate(
 #[cfg(test)]
 mod tests {
     use super::*;
+    use burn::prelude::Device;
 
     /// Two branches with opposite targets: a branched network fits both, which a single
     /// output could not.
@@ -732,7 +730,6 @@ mod tests {
             ds,
             &heads,
             c,
-            &Device::flex(),
             Checkpointing {
                 dir,
                 resume,

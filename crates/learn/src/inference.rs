@@ -59,6 +59,11 @@ impl Dense {
             Some(b) => b.val().into_data().try_to_vec::<f32>().expect("f32 biases"),
             None => vec![0.0; outputs],
         };
+        Self::new(inputs, outputs, weight, bias)
+    }
+
+    /// A layer of `inputs × outputs` row-major weights and `outputs` biases.
+    pub fn new(inputs: usize, outputs: usize, weight: Vec<f32>, bias: Vec<f32>) -> Self {
         let weight_t = (0..outputs * inputs)
             .map(|i| weight[(i % inputs) * outputs + i / inputs])
             .collect();

@@ -16,10 +16,13 @@
 //! the `cuda` feature adds `Device::cuda(0)`.
 
 pub mod actor_critic;
+pub mod adam;
 pub mod bench;
+pub mod branched_gradient;
 pub mod camera_imitation;
 pub mod camera_network;
 pub mod checkpoint;
+pub mod dense;
 pub mod error;
 pub mod imitation;
 pub mod inference;

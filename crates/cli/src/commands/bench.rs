@@ -316,6 +316,10 @@ fn learn(args: LearnArgs) -> Result<()> {
             "  training             {:>10.0} samples/s ({:.0} µs per Adam step at batch 256)",
             m.train_samples_per_sec, m.train_step_us
         );
+        println!(
+            "  burn autodiff        {:>10.0} samples/s (the baseline, same run; {:.1}× faster)",
+            m.burn_train_samples_per_sec, m.train_speedup
+        );
         println!("  burn forward, 256    {:>10.1} µs", m.burn_forward_256_us);
         println!("  fast forward, 256    {:>10.1} µs", m.fast_forward_256_us);
         println!("  fast forward, 1      {:>10.3} µs", m.fast_forward_1_us);
