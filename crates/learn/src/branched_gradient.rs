@@ -234,7 +234,7 @@ mod tests {
     use super::*;
     use crate::adam::Adam;
     use crate::network::branched_l1_loss;
-    use burn::optim::{AdamConfig, GradientsParams, Optimizer};
+    use burn::optim::{AdamConfig, GradientsParams};
     use rand::{RngExt, SeedableRng};
     use rand_chacha::ChaCha8Rng;
 

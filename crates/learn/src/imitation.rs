@@ -9,7 +9,7 @@ use crate::adam::Adam;
 use crate::branched_gradient::{sort_batch, FlatBranchedMlp, SortedBatch, Workspace};
 use crate::checkpoint::{self, Checkpoint};
 use crate::error::LearnError;
-use crate::inference::InferenceMlp;
+use crate::inference::{BatchScratch, InferenceMlp};
 use crate::network::{BranchedMlp, NetworkShape};
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
@@ -607,7 +607,9 @@ pub(crate) fn learning_rate(
     }
 }
 
-/// Mean L1 per branch over the validation rows (inputs already normalised).
+/// Mean L1 per branch over the validation rows (inputs already normalised), a batch of rows
+/// at a time (the batched forward is about 3.5 times the one-sample one, and validation was a
+/// third of a quick-preset epoch).
 fn validate(
     model: &InferenceMlp,
     x: &[f32],
@@ -615,19 +617,28 @@ fn validate(
     rows: &[usize],
     branches: usize,
 ) -> Vec<f64> {
+    const BATCH: usize = 1024;
     let (d, a) = (data.inputs, data.outputs);
     let mut sum = vec![0f64; branches];
     let mut count = vec![0usize; branches];
-    let mut out = vec![0f32; a];
-    for &r in rows {
-        let b = data.branch[r] as usize;
-        model.forward(&x[r * d..(r + 1) * d], b, &mut out);
-        sum[b] += out
-            .iter()
-            .zip(&data.y[r * a..(r + 1) * a])
-            .map(|(p, t)| (p - t).abs() as f64)
-            .sum::<f64>();
-        count[b] += 1;
+    let (mut bx, mut branch, mut out) = (Vec::new(), Vec::new(), vec![0f32; BATCH * a]);
+    let mut scratch = BatchScratch::default();
+    for chunk in rows.chunks(BATCH) {
+        bx.clear();
+        branch.clear();
+        for &r in chunk {
+            bx.extend_from_slice(&x[r * d..(r + 1) * d]);
+            branch.push(data.branch[r] as usize);
+        }
+        model.forward_batch(&bx, &branch, &mut out[..chunk.len() * a], &mut scratch);
+        for ((&r, &b), pred) in chunk.iter().zip(&branch).zip(out.chunks_exact(a)) {
+            sum[b] += pred
+                .iter()
+                .zip(&data.y[r * a..(r + 1) * a])
+                .map(|(p, t)| (p - t).abs() as f64)
+                .sum::<f64>();
+            count[b] += 1;
+        }
     }
     sum.iter()
         .zip(&count)

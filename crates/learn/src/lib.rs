@@ -7,13 +7,16 @@
 //!   dense encoder of the ego's state, concatenated, with the same branched heads;
 //!   [`camera_imitation`] trains it from images.
 //! - [`imitation`]: training it from samples, with normalisation, a validation split, early
-//!   stopping, checkpoints and resume.
+//!   stopping, checkpoints and resume, on [`branched_gradient`]'s hand-written gradient.
 //! - [`inference`]: a fast hand-written forward pass over the trained weights.
-//! - [`ppo`]: PPO for discrete actions over any vectorised environment (the high level).
+//! - [`ppo`]: PPO for discrete actions over any vectorised environment (the high level), on
+//!   [`actor_critic`]'s hand-written gradient.
+//! - [`dense`], [`adam`]: the dense layers and the optimiser under both hand-written trainers.
 //! - [`checkpoint`]: weights as safetensors, checkpoints, atomic writes.
 //!
-//! Models run on any burn device: the CPU default is [`default_device`] (burn's Flex backend);
-//! the `cuda` feature adds `Device::cuda(0)`.
+//! The state networks train on the CPU (at their size burn's dispatch cost more than the
+//! products); the camera networks run on any burn device: the CPU default is
+//! [`default_device`] (burn's Flex backend); the `cuda` feature adds `Device::cuda(0)`.
 
 pub mod actor_critic;
 pub mod adam;
