@@ -1,7 +1,8 @@
 //! Low-level networks trained side by side, beside the study's stages. One network's training
-//! keeps about one core busy (burn's products at these sizes barely spread: a quick-preset
-//! scenario ran at 110 % CPU), so on two cores the CoIL network and the plain IL baseline, or
-//! two of Merge's CoIL restarts, take the time of one. A network comes out the same either
+//! runs on one thread (its hand-written gradient, `nearmiss_learn::branched_gradient`, uses no
+//! parallelism at these sizes; under burn a quick-preset scenario ran at 110 % CPU), so on two
+//! cores the CoIL network and the plain IL baseline, or two of Merge's CoIL restarts, take the
+//! time of one. A network comes out the same either
 //! way: its own data, seed and files, nothing shared with another.
 
 use crate::imitation::{train_low_level, ImitationError};
