@@ -272,15 +272,14 @@ mod tests {
         (x, y, branch)
     }
 
-    /// burn's loss and autodiff gradient of `net` on the unsorted batch, in the flat layout.
-    fn burn_gradient(
+    /// burn's Eq. (1) loss of `net` on the unsorted batch (how the trainer computed it before).
+    fn burn_loss(
         net: &BranchedMlp,
-        flat: &FlatBranchedMlp,
         (x, y, branch): &(Vec<f32>, Vec<f32>, Vec<u8>),
         weights: &[f32],
         device: &Device,
-    ) -> (f64, Vec<f32>) {
-        let (m, branches) = (branch.len(), flat.branches.len());
+    ) -> Tensor<1> {
+        let (m, branches) = (branch.len(), net.branches.len());
         let tx = Tensor::<2>::from_data(TensorData::new(x.clone(), [m, 5]), device);
         let ty = Tensor::<2>::from_data(TensorData::new(y.clone(), [m, 2]), device);
         let masks: Vec<(Tensor<2>, usize)> = (0..branches as u8)
@@ -294,7 +293,18 @@ mod tests {
             })
             .collect();
         let scale = Tensor::<2>::from_data(TensorData::new(weights.to_vec(), [1, 2]), device);
-        let loss = branched_l1_loss(&net.forward_all(tx), &ty, &masks, &scale);
+        branched_l1_loss(&net.forward_all(tx), &ty, &masks, &scale)
+    }
+
+    /// burn's loss and autodiff gradient of `net` on the unsorted batch, in the flat layout.
+    fn burn_gradient(
+        net: &BranchedMlp,
+        flat: &FlatBranchedMlp,
+        data: &(Vec<f32>, Vec<f32>, Vec<u8>),
+        weights: &[f32],
+        device: &Device,
+    ) -> (f64, Vec<f32>) {
+        let loss = burn_loss(net, data, weights, device);
         let value = loss.clone().into_scalar::<f32>() as f64;
         let grads = loss.backward();
         let mut out = vec![0f32; flat.params.len()];
@@ -389,21 +399,7 @@ mod tests {
         let weights = [1.0, 1.0];
         for step in 0..10 {
             let data = batch(64, 2, None, 100 + step);
-            let m = data.2.len();
-            let tx = Tensor::<2>::from_data(TensorData::new(data.0.clone(), [m, 5]), &device);
-            let ty = Tensor::<2>::from_data(TensorData::new(data.1.clone(), [m, 2]), &device);
-            let masks: Vec<(Tensor<2>, usize)> = (0..2u8)
-                .map(|b| {
-                    let mask: Vec<f32> = data.2.iter().map(|&r| f32::from(r == b)).collect();
-                    let n = data.2.iter().filter(|&&r| r == b).count();
-                    (
-                        Tensor::<2>::from_data(TensorData::new(mask, [m, 1]), &device),
-                        n,
-                    )
-                })
-                .collect();
-            let scale = Tensor::<2>::from_data(TensorData::new(weights.to_vec(), [1, 2]), &device);
-            let loss = branched_l1_loss(&net.forward_all(tx), &ty, &masks, &scale);
+            let loss = burn_loss(&net, &data, &weights, &device);
             let grads = GradientsParams::from_grads(loss.backward(), &net);
             net = optim.step(3e-3, net, grads);
 
