@@ -10,10 +10,10 @@
 use crate::low_level::{
     action_heads, check_head, mismatch, model_dir, training_csv, CardHead, DataFile, ModelError,
 };
-use burn::prelude::*;
 use nearmiss_camera::{Detector, ImageKind};
+use nearmiss_learn::camera_gradient::FlatCameraNetwork;
 use nearmiss_learn::camera_imitation::{train_camera, CameraDataset, CameraLayers, CameraTrained};
-use nearmiss_learn::camera_network::{image_batch, CameraNetwork, CameraShape, ImageShape};
+use nearmiss_learn::camera_network::{CameraNetwork, CameraShape, ImageShape};
 use nearmiss_learn::checkpoint::weights_into;
 use nearmiss_learn::{default_device, Checkpointing, Normalizer, Progress, TrainConfig};
 use nearmiss_scenarios::camera_spec::CameraSetup;
@@ -219,15 +219,7 @@ pub fn train_camera_low_level(
         resume,
         provenance: Some(&provenance),
     };
-    let trained = train_camera(
-        ds,
-        &heads,
-        layers,
-        config,
-        &default_device(),
-        checkpointing,
-        on_progress,
-    )?;
+    let trained = train_camera(ds, &heads, layers, config, checkpointing, on_progress)?;
     let kept = &trained.log[trained
         .best_epoch
         .saturating_sub(1)
@@ -281,8 +273,8 @@ pub fn is_camera_model(dir: &Path) -> bool {
 pub struct CameraModel {
     /// Its card.
     pub card: CameraModelCard,
-    net: Arc<CameraNetwork>,
-    device: Device,
+    /// The network, run by the hand-written forward pass (burn's file, burn's layers).
+    net: Arc<FlatCameraNetwork>,
 }
 
 impl CameraModel {
@@ -355,13 +347,15 @@ impl CameraModel {
                  pair, or one file was replaced): train again, or restore both files",
             ));
         }
-        let device = default_device();
-        let net = weights_into(CameraNetwork::new(&card.shape, 0, &device), weights)
-            .map_err(|e| mismatch(weights_path, format!("corrupt or mismatched weights: {e}")))?;
+        let net = weights_into(
+            CameraNetwork::new(&card.shape, 0, &default_device()),
+            weights,
+        )
+        .map_err(|e| mismatch(weights_path, format!("corrupt or mismatched weights: {e}")))?;
+        let net = FlatCameraNetwork::from_network(&net, &card.shape);
         Ok(Self {
             card,
             net: Arc::new(net),
-            device,
         })
     }
 
@@ -393,8 +387,7 @@ impl CameraModel {
             output_high: vec![b.steering.hi as f32, b.acceleration.hi as f32],
         };
         shape.check().map_err(|e| mismatch(scenario.name(), e))?;
-        let device = default_device();
-        let net = CameraNetwork::new(&shape, seed, &device);
+        let net = FlatCameraNetwork::new(&shape, seed);
         let card = CameraModelCard {
             format: FORMAT.into(),
             kind: "branched".into(),
@@ -419,7 +412,6 @@ impl CameraModel {
         Ok(Self {
             card,
             net: Arc::new(net),
-            device,
         })
     }
 
@@ -434,34 +426,12 @@ impl CameraModel {
     pub fn features_of(&self, state: &[f32], images: &[&[u8]]) -> Vec<f32> {
         let mut state = state.to_vec();
         self.card.normalizer.apply(&mut state);
-        let n = state.len();
-        let images = self
-            .card
-            .shape
-            .images
-            .iter()
-            .zip(images)
-            .map(|(shape, bytes)| image_batch(bytes, *shape, &self.device))
-            .collect();
-        let state = Tensor::<2>::from_data(TensorData::new(state, [1, n]), &self.device);
-        self.net
-            .features(images, state)
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap_or_default()
+        self.net.features_one(images, &state)
     }
 
     /// Branch `branch`'s action on `features`.
     pub fn action(&self, features: &[f32], branch: usize) -> Control {
-        let f = Tensor::<2>::from_data(
-            TensorData::new(features.to_vec(), [1, features.len()]),
-            &self.device,
-        );
-        let out: Vec<f32> = self.net.heads(f)[branch]
-            .clone()
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap_or_default();
+        let out = self.net.branch_one(branch, features);
         Control::new(f64::from(out[0]), f64::from(out[1]))
     }
 

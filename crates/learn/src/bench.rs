@@ -256,3 +256,77 @@ pub fn camera_network(
         train_samples_per_sec: 256.0 * 1e6 / step_256_us,
     }
 }
+
+/// [`camera_network`]'s measurements of the hand-written forward pass and gradient
+/// ([`crate::camera_gradient`]) on the same shape, images and minibatch sizes, on the calling
+/// rayon pool's threads (its halves of a minibatch run in parallel when there are two).
+pub fn hand_written_camera_network(
+    shape: &crate::camera_network::CameraShape,
+    name: &str,
+) -> CameraNetworkBench {
+    use crate::adam::Adam;
+    use crate::camera_gradient::{CameraBatch, CameraWorkspace, FlatCameraNetwork};
+    let images = |n: usize| -> Vec<Vec<u8>> {
+        shape
+            .images
+            .iter()
+            .map(|im| (0..n * im.len()).map(|i| (i * 37 % 251) as u8).collect())
+            .collect()
+    };
+    let state = |n: usize| vec![0.25f32; n * shape.state_inputs];
+    let mut net = FlatCameraNetwork::new(shape, 1);
+    let mut ws = CameraWorkspace::default();
+    let time = |reps: usize, f: &mut dyn FnMut()| {
+        f();
+        let t = Instant::now();
+        for _ in 0..reps {
+            f();
+        }
+        t.elapsed().as_secs_f64() * 1e6 / reps as f64
+    };
+    let (one, one_state) = (images(1), state(1));
+    let one: Vec<&[u8]> = one.iter().map(Vec::as_slice).collect();
+    let features_1_us = time(300, &mut || {
+        black_box(net.features_one(&one, &one_state));
+    });
+    let (many, many_state) = (images(256), state(256));
+    let many: Vec<&[u8]> = many.iter().map(Vec::as_slice).collect();
+    let forward_256_us = time(5, &mut || {
+        let f = net.features(&many, &many_state, 256, &mut ws);
+        for b in 0..shape.branches {
+            black_box(net.branch(b, &f, 256, &mut ws));
+        }
+    });
+    let a = shape.outputs();
+    let mut adam = Adam::new(net.params.len());
+    let mut grad = Vec::new();
+    let ones = vec![1f32; a];
+    // Microseconds of one Adam step on a minibatch of `n` (forward, L1 loss, backward, step).
+    let mut train_step_us = |n: usize, reps: usize| {
+        let (ims, st) = (images(n), state(n));
+        let ims: Vec<&[u8]> = ims.iter().map(Vec::as_slice).collect();
+        let y = vec![0f32; n * a];
+        // Every sample in the first branch, as `camera_network`'s masks put them.
+        let mut starts = vec![n; shape.branches + 1];
+        starts[0] = 0;
+        let batch = CameraBatch {
+            images: &ims,
+            state: &st,
+            y: &y,
+            starts: &starts,
+        };
+        time(reps, &mut || {
+            black_box(net.gradient(&batch, &ones, &mut ws, &mut grad));
+            adam.step(&mut net.params, &grad, 1e-4);
+        })
+    };
+    let step_64_us = train_step_us(64, 10);
+    let step_256_us = train_step_us(256, 3);
+    CameraNetworkBench {
+        device: name.into(),
+        features_1_us,
+        forward_256_us,
+        train_64_samples_per_sec: 64.0 * 1e6 / step_64_us,
+        train_samples_per_sec: 256.0 * 1e6 / step_256_us,
+    }
+}

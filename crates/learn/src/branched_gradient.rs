@@ -46,11 +46,17 @@ pub struct SortedBatch<'a> {
 #[derive(Clone, Debug, Default)]
 pub struct Workspace {
     trunk: Vec<f32>,
+    d_trunk: Vec<f32>,
+    heads: HeadScratch,
+}
+
+/// Scratch of the branches' share of the pass ([`branches_gradient`]).
+#[derive(Clone, Debug, Default)]
+pub struct HeadScratch {
     hidden: Vec<f32>,
     out: Vec<f32>,
     d_out: Vec<f32>,
     d_hidden: Vec<f32>,
-    d_trunk: Vec<f32>,
 }
 
 impl FlatBranchedMlp {
@@ -135,7 +141,6 @@ impl FlatBranchedMlp {
     ) -> f64 {
         let relu = Activation::Relu;
         let (p, t) = (&self.params, &self.trunk);
-        let (h, a) = (t.outputs, self.shape.outputs());
         let n = *batch.starts.last().unwrap_or(&0);
         grad.clear();
         grad.resize(p.len(), 0.0);
@@ -144,7 +149,64 @@ impl FlatBranchedMlp {
         }
         dense::forward(t, p, batch.x, n, &mut ws.trunk, Some(relu));
         ws.d_trunk.clear();
-        ws.d_trunk.resize(n * h, 0.0);
+        ws.d_trunk.resize(n * t.outputs, 0.0);
+        let heads = Heads {
+            branches: &self.branches,
+            low: &self.shape.output_low,
+            high: &self.shape.output_high,
+        };
+        let features = Features {
+            values: &ws.trunk,
+            width: t.outputs,
+        };
+        let loss = heads.gradient(
+            p,
+            features,
+            batch,
+            weights,
+            &mut ws.heads,
+            grad,
+            &mut ws.d_trunk,
+        );
+        dense::backward(t, p, batch.x, n, &ws.d_trunk, grad, None, relu);
+        loss
+    }
+}
+
+/// The branches of a flat network: per branch its hidden and output layer, and the bounds
+/// the outputs are squashed into.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Heads<'a> {
+    pub branches: &'a [[LayerSlot; 2]],
+    pub low: &'a [f32],
+    pub high: &'a [f32],
+}
+
+/// What the branches read: `rows × width` values (after their ReLU), rows sorted by branch.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Features<'a> {
+    pub values: &'a [f32],
+    pub width: usize,
+}
+
+impl Heads<'_> {
+    /// The branches' share of Eq. (1) on `features` (rows sorted as `batch.starts` says; the
+    /// batch's `x` is not read): the loss; the branches' gradient, added to `grad`; and in
+    /// `d_features` the gradient with respect to the features before their ReLU, which is
+    /// where the layers under them continue the backward pass.
+    #[allow(clippy::too_many_arguments)]
+    pub fn gradient(
+        &self,
+        p: &[f32],
+        features: Features<'_>,
+        batch: &SortedBatch<'_>,
+        weights: &[f32],
+        ws: &mut HeadScratch,
+        grad: &mut [f32],
+        d_features: &mut [f32],
+    ) -> f64 {
+        let relu = Activation::Relu;
+        let (h, a) = (features.width, self.low.len());
         let present = batch.starts.windows(2).filter(|w| w[1] > w[0]).count();
         let mut loss = 0.0;
         for (b, [hidden, output]) in self.branches.iter().enumerate() {
@@ -153,7 +215,7 @@ impl FlatBranchedMlp {
             if rows == 0 {
                 continue;
             }
-            let features = &ws.trunk[s * h..e * h];
+            let features = &features.values[s * h..e * h];
             dense::forward(hidden, p, features, rows, &mut ws.hidden, Some(relu));
             dense::forward(output, p, &ws.hidden, rows, &mut ws.out, None);
             // a = low + (tanh z + 1)/2 · span; d|a − y|/dz = sign(a − y) · span/2 · (1 − tanh²).
@@ -169,7 +231,7 @@ impl FlatBranchedMlp {
             {
                 let y = &batch.y[(s + j) * a..(s + j + 1) * a];
                 for k in 0..a {
-                    let (lo, hi) = (self.shape.output_low[k], self.shape.output_high[k]);
+                    let (lo, hi) = (self.low[k], self.high[k]);
                     let th = z[k].tanh();
                     let err = lo + (th + 1.0) * 0.5 * (hi - lo) - y[k];
                     sum += (weights[k] * err.abs()) as f64;
@@ -189,11 +251,68 @@ impl FlatBranchedMlp {
             ws.d_hidden.resize(rows * hidden.outputs, 0.0);
             let d_hidden = Some((&mut ws.d_hidden[..], &ws.hidden[..]));
             dense::backward(output, p, &ws.hidden, rows, &ws.d_out, grad, d_hidden, relu);
-            let d_trunk = Some((&mut ws.d_trunk[s * h..e * h], features));
-            dense::backward(hidden, p, features, rows, &ws.d_hidden, grad, d_trunk, relu);
+            let d_features = Some((&mut d_features[s * h..e * h], features));
+            dense::backward(
+                hidden,
+                p,
+                features,
+                rows,
+                &ws.d_hidden,
+                grad,
+                d_features,
+                relu,
+            );
         }
-        dense::backward(t, p, batch.x, n, &ws.d_trunk, grad, None, relu);
         loss
+    }
+
+    /// Branch `b`'s squashed outputs (`rows × outputs`, into `out`) on `rows` rows of
+    /// `features`; `hidden` is scratch.
+    pub fn forward(
+        &self,
+        p: &[f32],
+        b: usize,
+        features: &[f32],
+        rows: usize,
+        hidden: &mut Vec<f32>,
+        out: &mut Vec<f32>,
+    ) {
+        let [h, o] = &self.branches[b];
+        dense::forward(h, p, features, rows, hidden, Some(Activation::Relu));
+        dense::forward(o, p, hidden, rows, out, None);
+        let a = self.low.len();
+        for row in out.chunks_exact_mut(a) {
+            for (k, z) in row.iter_mut().enumerate() {
+                *z = self.low[k] + (z.tanh() + 1.0) * 0.5 * (self.high[k] - self.low[k]);
+            }
+        }
+    }
+}
+
+/// The rows of `chunk` in order of their `branch` (stable within a branch) into `order`;
+/// `starts` receives each branch's first position (`branches + 1` entries).
+pub fn branch_order(
+    chunk: &[usize],
+    branch: &[u8],
+    branches: usize,
+    order: &mut Vec<usize>,
+    starts: &mut Vec<usize>,
+) {
+    starts.clear();
+    starts.resize(branches + 1, 0);
+    for &r in chunk {
+        starts[branch[r] as usize + 1] += 1;
+    }
+    for b in 0..branches {
+        starts[b + 1] += starts[b];
+    }
+    let mut next: Vec<usize> = starts[..branches].to_vec();
+    order.clear();
+    order.resize(chunk.len(), 0);
+    for &r in chunk {
+        let k = &mut next[branch[r] as usize];
+        order[*k] = r;
+        *k += 1;
     }
 }
 
@@ -210,22 +329,13 @@ pub fn sort_batch(
     by: &mut Vec<f32>,
     starts: &mut Vec<usize>,
 ) {
-    starts.clear();
-    starts.resize(branches + 1, 0);
-    for &r in chunk {
-        starts[branch[r] as usize + 1] += 1;
-    }
-    for b in 0..branches {
-        starts[b + 1] += starts[b];
-    }
-    let mut next: Vec<usize> = starts[..branches].to_vec();
+    let mut order = Vec::new();
+    branch_order(chunk, branch, branches, &mut order, starts);
     bx.resize(chunk.len() * d, 0.0);
     by.resize(chunk.len() * a, 0.0);
-    for &r in chunk {
-        let k = &mut next[branch[r] as usize];
-        bx[*k * d..(*k + 1) * d].copy_from_slice(&x[r * d..(r + 1) * d]);
-        by[*k * a..(*k + 1) * a].copy_from_slice(&y[r * a..(r + 1) * a]);
-        *k += 1;
+    for (k, &r) in order.iter().enumerate() {
+        bx[k * d..(k + 1) * d].copy_from_slice(&x[r * d..(r + 1) * d]);
+        by[k * a..(k + 1) * a].copy_from_slice(&y[r * a..(r + 1) * a]);
     }
 }
 

@@ -2,18 +2,16 @@
 //! loss (Eq. 1), validation split by episode, early stopping and learning-rate schedule as the
 //! state-based trainer ([`crate::imitation`]), over minibatches of images.
 
-use crate::camera_network::{
-    image_batch, CameraNetwork, CameraShape, ConvLayer, ImageShape, DQN_LAYERS,
-};
+use crate::adam::Adam;
+use crate::branched_gradient::branch_order;
+use crate::camera_gradient::{CameraBatch, CameraWorkspace, FlatCameraNetwork};
+use crate::camera_network::{CameraNetwork, CameraShape, ConvLayer, ImageShape, DQN_LAYERS};
 use crate::checkpoint::{self, Checkpoint};
 use crate::error::LearnError;
 use crate::imitation::{
     epoch_order, fingerprint, learning_rate, split, weighted_rows, Checkpointing, Dataset,
     EpochLog, Heads, Normalizer, Progress, Split, TrainConfig,
 };
-use crate::network::branched_l1_loss;
-use burn::optim::{AdamConfig, GradientsParams};
-use burn::prelude::*;
 use rand::seq::SliceRandom;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -71,8 +69,8 @@ pub struct CameraTrained {
     pub shape: CameraShape,
     /// Normalisation of the state input.
     pub normalizer: Normalizer,
-    /// The best network (by validation loss), on the inference device.
-    pub network: CameraNetwork,
+    /// The best network (by validation loss).
+    pub network: FlatCameraNetwork,
     /// The best network's safetensors bytes.
     pub weights: Vec<u8>,
     /// 1-based epoch of the best network.
@@ -83,61 +81,41 @@ pub struct CameraTrained {
     pub stopped_early: bool,
 }
 
-/// The tensors of a minibatch: per camera the images, the normalised state, the targets and
-/// each branch's mask with its count.
-struct Batch {
-    images: Vec<Tensor<4>>,
-    state: Tensor<2>,
-    target: Tensor<2>,
-    masks: Vec<(Tensor<2>, usize)>,
+/// A minibatch gathered in branch order: per camera the images, the normalised states, the
+/// targets, and where each branch's rows start.
+#[derive(Default)]
+struct Gathered {
+    order: Vec<usize>,
+    starts: Vec<usize>,
+    images: Vec<Vec<u8>>,
+    state: Vec<f32>,
+    y: Vec<f32>,
 }
 
-fn batch(
-    data: &CameraDataset,
-    x: &[f32],
-    rows: &[usize],
-    branches: usize,
-    device: &Device,
-) -> Batch {
-    let (d, a, n) = (data.state.inputs, data.state.outputs, rows.len());
-    let images = data
-        .images
-        .iter()
-        .zip(&data.pixels)
-        .map(|(shape, pixels)| {
+impl Gathered {
+    /// `rows` of `data` (normalised states `x`) sorted by branch.
+    fn gather(&mut self, data: &CameraDataset, x: &[f32], rows: &[usize], branches: usize) {
+        let s = &data.state;
+        let (d, a) = (s.inputs, s.outputs);
+        branch_order(rows, &s.branch, branches, &mut self.order, &mut self.starts);
+        self.images.resize(data.images.len(), Vec::new());
+        for ((dst, shape), pixels) in self.images.iter_mut().zip(&data.images).zip(&data.pixels) {
             let len = shape.len();
-            let mut bytes = Vec::with_capacity(n * len);
-            for &r in rows {
-                bytes.extend_from_slice(&pixels[r * len..(r + 1) * len]);
+            dst.clear();
+            for &r in &self.order {
+                dst.extend_from_slice(&pixels[r * len..(r + 1) * len]);
             }
-            image_batch(&bytes, *shape, device)
-        })
-        .collect();
-    let mut bx = Vec::with_capacity(n * d);
-    let mut by = Vec::with_capacity(n * a);
-    let mut masks = vec![vec![0f32; n]; branches];
-    let mut counts = vec![0usize; branches];
-    for (k, &r) in rows.iter().enumerate() {
-        bx.extend_from_slice(&x[r * d..(r + 1) * d]);
-        by.extend_from_slice(&data.state.y[r * a..(r + 1) * a]);
-        let b = data.state.branch[r] as usize;
-        masks[b][k] = 1.0;
-        counts[b] += 1;
+        }
+        self.state.clear();
+        self.y.clear();
+        for &r in &self.order {
+            self.state.extend_from_slice(&x[r * d..(r + 1) * d]);
+            self.y.extend_from_slice(&s.y[r * a..(r + 1) * a]);
+        }
     }
-    Batch {
-        images,
-        state: Tensor::<2>::from_data(TensorData::new(bx, [n, d]), device),
-        target: Tensor::<2>::from_data(TensorData::new(by, [n, a]), device),
-        masks: masks
-            .into_iter()
-            .zip(counts)
-            .map(|(m, c)| {
-                (
-                    Tensor::<2>::from_data(TensorData::new(m, [n, 1]), device),
-                    c,
-                )
-            })
-            .collect(),
+
+    fn images(&self) -> Vec<&[u8]> {
+        self.images.iter().map(Vec::as_slice).collect()
     }
 }
 
@@ -179,13 +157,14 @@ fn check(data: &CameraDataset, heads: &Heads) -> Result<(), LearnError> {
 /// `branch_hidden`, learning rate, batch size, epochs, samples per epoch, patience, validation
 /// and seed apply as in [`crate::train`] (its `trunk_hidden` does not: the encoders take its place),
 /// and so do checkpoints: the state after every epoch, and a resume that continues from it (the
-/// Adam moments restart) on the same data, images included.
+/// Adam moments restart) on the same data, images included. It trains on the CPU, on
+/// [`crate::camera_gradient`]'s hand-written gradient, both halves of each minibatch in
+/// parallel when rayon has two threads (the weights do not depend on the thread count).
 pub fn train_camera(
     data: &CameraDataset,
     heads: &Heads,
     layers: &CameraLayers,
     config: &TrainConfig,
-    device: &Device,
     checkpoints: Checkpointing<'_>,
     mut on_progress: impl FnMut(Progress),
 ) -> Result<CameraTrained, LearnError> {
@@ -219,8 +198,7 @@ pub fn train_camera(
     for row in x.chunks_mut(d) {
         normalizer.apply(row);
     }
-    let train_device = device.clone().autodiff();
-    let mut net = CameraNetwork::new(&shape, config.seed, &train_device);
+    let mut net = FlatCameraNetwork::new(&shape, config.seed);
     let mut state = Checkpoint::default();
     let provenance = match checkpoints.dir {
         Some(_) => {
@@ -231,15 +209,19 @@ pub fn train_camera(
         }
         None => checkpoint::Provenance::default(),
     };
+    let device = crate::default_device();
     if checkpoints.resume {
         let dir = checkpoints
             .dir
             .ok_or_else(|| LearnError::Data("--resume needs a checkpoint directory".into()))?;
         state = checkpoint::load(dir, &shape, config, &provenance)?;
-        net = checkpoint::weights_into(net, &state.weights)?;
+        let burn =
+            checkpoint::weights_into(CameraNetwork::new(&shape, 0, &device), &state.weights)?;
+        net = FlatCameraNetwork::from_network(&burn, &shape);
     }
-    let mut optim = AdamConfig::new().init();
-    let ones = Tensor::<2>::ones([1, data.state.outputs], &train_device);
+    let mut adam = Adam::new(net.params.len());
+    let ones = vec![1f32; data.state.outputs];
+    let (mut ws, mut grad, mut g) = (CameraWorkspace::default(), Vec::new(), Gathered::default());
     let train_rows = weighted_rows(train_rows, &data.state, config)?;
     let per_epoch = config.samples_per_epoch.min(train_rows.len()).max(1);
     let batches = per_epoch.div_ceil(config.batch_size);
@@ -250,21 +232,24 @@ pub fn train_camera(
         let order = epoch_order(&train_rows, config.seed, epoch, per_epoch);
         let mut loss_sum = 0.0;
         for (bi, chunk) in order.chunks(config.batch_size).enumerate() {
-            let b = batch(data, &x, chunk, branches, &train_device);
-            let loss = branched_l1_loss(
-                &net.forward_all(b.images, b.state),
-                &b.target,
-                &b.masks,
-                &ones,
-            );
-            let value = loss.clone().into_scalar::<f32>() as f64;
+            g.gather(data, &x, chunk, branches);
+            let images = g.images();
+            let batch = CameraBatch {
+                images: &images,
+                state: &g.state,
+                y: &g.y,
+                starts: &g.starts,
+            };
+            let value = net.gradient(&batch, &ones, &mut ws, &mut grad);
             if !value.is_finite() {
                 return Err(LearnError::Diverged { epoch });
             }
             loss_sum += value;
-            let grads = GradientsParams::from_grads(loss.backward(), &net);
-            let lr = learning_rate(config, epoch, batches, bi);
-            net = optim.step(lr, net, grads);
+            adam.step(
+                &mut net.params,
+                &grad,
+                learning_rate(config, epoch, batches, bi),
+            );
             if bi % 16 == 0 || bi + 1 == batches {
                 on_progress(Progress::Batch(
                     epoch,
@@ -274,7 +259,7 @@ pub fn train_camera(
                 ));
             }
         }
-        let validation_l1 = validate(&net.valid(), data, &x, &val_rows, branches, device);
+        let validation_l1 = validate(&net, data, &x, &val_rows, branches, (&mut ws, &mut g));
         let present: Vec<f64> = validation_l1
             .iter()
             .copied()
@@ -291,7 +276,7 @@ pub fn train_camera(
             samples_per_sec: per_epoch as f64 / seconds,
         });
         on_progress(Progress::Epoch(epoch, validation_loss));
-        let weights = checkpoint::weights_bytes(&net.valid())?;
+        let weights = checkpoint::weights_bytes(&net.to_network(&device))?;
         if !state.record_epoch(epoch, validation_loss, weights, config.min_improvement) {
             stopped_early = state.since_best >= config.patience;
         }
@@ -307,7 +292,8 @@ pub fn train_camera(
             ))
         }
     };
-    let network = checkpoint::weights_into(CameraNetwork::new(&shape, 0, device), &weights)?;
+    let best = checkpoint::weights_into(CameraNetwork::new(&shape, 0, &device), &weights)?;
+    let network = FlatCameraNetwork::from_network(&best, &shape);
     Ok(CameraTrained {
         shape,
         normalizer,
@@ -331,32 +317,33 @@ fn images_fingerprint(data: &CameraDataset) -> String {
 
 /// Mean L1 per branch over the validation rows, in batches of 256.
 fn validate(
-    net: &CameraNetwork,
+    net: &FlatCameraNetwork,
     data: &CameraDataset,
     x: &[f32],
     rows: &[usize],
     branches: usize,
-    device: &Device,
+    (ws, g): (&mut CameraWorkspace, &mut Gathered),
 ) -> Vec<f64> {
     let a = data.state.outputs;
     let mut sum = vec![0f64; branches];
     let mut count = vec![0usize; branches];
     for chunk in rows.chunks(256) {
-        let b = batch(data, x, chunk, branches, device);
-        let out: Vec<Vec<f32>> = net
-            .forward_all(b.images, b.state)
-            .into_iter()
-            .map(|t| t.into_data().try_to_vec::<f32>().unwrap_or_default())
-            .collect();
-        for (k, &r) in chunk.iter().enumerate() {
-            let br = data.state.branch[r] as usize;
-            let pred = &out[br][k * a..(k + 1) * a];
-            sum[br] += pred
+        g.gather(data, x, chunk, branches);
+        let images = g.images();
+        let features = net.features(&images, &g.state, chunk.len(), ws);
+        let f = net.shape.features();
+        for b in 0..branches {
+            let (s, e) = (g.starts[b], g.starts[b + 1]);
+            if e == s {
+                continue;
+            }
+            let out = net.branch(b, &features[s * f..e * f], e - s, ws);
+            sum[b] += out
                 .iter()
-                .zip(&data.state.y[r * a..(r + 1) * a])
+                .zip(&g.y[s * a..e * a])
                 .map(|(p, t)| (p - t).abs() as f64)
                 .sum::<f64>();
-            count[br] += 1;
+            count[b] += e - s;
         }
     }
     sum.iter()
@@ -472,7 +459,6 @@ mod tests {
             &heads(),
             &layers(),
             &config(),
-            &crate::default_device(),
             Checkpointing::default(),
             |_| {},
         )
@@ -483,7 +469,9 @@ mod tests {
         // Timid's target is −1 on about 40 % of its samples: a blind constant is off by ~0.8.
         assert!(best[1] < 0.25 && best[0] < 0.1, "timid {first} → {best:?}");
         // The returned network is the best epoch's.
-        assert_eq!(checkpoint::weights_bytes(&t.network).unwrap(), t.weights);
+        let device = crate::default_device();
+        let written = checkpoint::weights_bytes(&t.network.to_network(&device)).unwrap();
+        assert_eq!(written, t.weights);
     }
 
     #[test]
@@ -499,7 +487,6 @@ mod tests {
                 &heads(),
                 &layers(),
                 &c,
-                &crate::default_device(),
                 Checkpointing::default(),
                 |_| {},
             )
@@ -555,7 +542,6 @@ mod tests {
                     &heads(),
                     &CameraLayers::default(),
                     &c,
-                    &crate::default_device(),
                     Checkpointing::default(),
                     |_| {},
                 )
@@ -583,15 +569,7 @@ mod tests {
                 resume,
                 provenance: None,
             };
-            train_camera(
-                data,
-                &heads(),
-                layers,
-                c,
-                &crate::default_device(),
-                checkpoints,
-                |_| {},
-            )
+            train_camera(data, &heads(), layers, c, checkpoints, |_| {})
         };
         let first = fit(&data, &two, &layers(), false).unwrap();
         // Nothing left to train: the same network back.
@@ -628,7 +606,6 @@ mod tests {
             &heads(),
             &layers(),
             &config(),
-            &crate::default_device(),
             Checkpointing::default(),
             |_| {},
         )

@@ -43,11 +43,41 @@ pub(crate) fn forward(
     out: &mut Vec<f32>,
     act: Option<Activation>,
 ) {
-    let (w, b) = slot.split(params);
+    // The biases are copied in rather than written over zeros: one pass fewer over `out`.
     out.clear();
     for _ in 0..rows {
-        out.extend_from_slice(b);
+        out.extend_from_slice(slot.split(params).1);
     }
+    product(slot, params, input, rows, out, act);
+}
+
+/// [`forward`] into a slice of `rows × outputs` values.
+pub(crate) fn forward_into(
+    slot: &LayerSlot,
+    params: &[f32],
+    input: &[f32],
+    rows: usize,
+    out: &mut [f32],
+    act: Option<Activation>,
+) {
+    let out = &mut out[..rows * slot.outputs];
+    let b = slot.split(params).1;
+    for row in out.chunks_exact_mut(slot.outputs.max(1)) {
+        row.copy_from_slice(b);
+    }
+    product(slot, params, input, rows, out, act);
+}
+
+/// `out = act(out + input · W)`: the rest of a forward pass once `out` holds the biases.
+fn product(
+    slot: &LayerSlot,
+    params: &[f32],
+    input: &[f32],
+    rows: usize,
+    out: &mut [f32],
+    act: Option<Activation>,
+) {
+    let w = slot.split(params).0;
     gemm(
         rows,
         slot.inputs,

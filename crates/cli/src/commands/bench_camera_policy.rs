@@ -1,7 +1,8 @@
 //! `nearmiss bench camera-policy`: a whole camera policy step (render, detect, encode, branch,
 //! and the environment's own step) on one core, PPO training the high level on the features,
 //! and the camera network alone on every CPU backend compiled in (burn's Flex always; NdArray
-//! with the `ndarray` feature).
+//! with the `ndarray` feature) beside the hand-written pass the trainer and the policies use,
+//! on the same shapes in the same run.
 //!
 //! Workload: Cross Traffic's front detection camera (84×84×1) and Merge's three RGB cameras
 //! (84×84×3 each), the default layers (docs/camera.md), random weights: the cost of a forward
@@ -10,7 +11,7 @@
 use anyhow::Result;
 use nearmiss_hreil::camera_high_level::feature_vec_env;
 use nearmiss_hreil::camera_model::CameraModel;
-use nearmiss_learn::bench::{camera_network, CameraNetworkBench};
+use nearmiss_learn::bench::{camera_network, hand_written_camera_network, CameraNetworkBench};
 use nearmiss_learn::camera_imitation::CameraLayers;
 use nearmiss_learn::ppo::{self, PpoCheckpointing, PpoConfig};
 use nearmiss_scenarios::rng::{episode_rng, Process};
@@ -131,7 +132,17 @@ pub fn run(args: CameraPolicyArgs) -> Result<()> {
                 "ndarray",
                 &burn::prelude::Device::ndarray(),
             ));
+            backends.push(hand_written_camera_network(
+                &model.card.shape,
+                "hand-written",
+            ));
         });
+        let two = rayon::ThreadPoolBuilder::new().num_threads(2).build()?;
+        backends.push(
+            two.install(|| {
+                hand_written_camera_network(&model.card.shape, "hand-written, 2 threads")
+            }),
+        );
         rows.push((name, rate, encode_us, branch_us, hl_rate, backends));
     }
     if args.json {
