@@ -381,11 +381,16 @@ impl StudyConfig {
         c.coil_restarts.clear();
         c.noise_injection.clear();
         c.switched_demonstrations.clear();
-        // The timid expert creeps by switching between braking and accelerating along the edge
-        // of its creep window; from 100 demonstrations the network learns the median, keeps
-        // accelerating, and meets the crossing car every time. Letting the learned modes drive
-        // and the experts label (DAgger) teaches it the creep (docs/camera.md).
-        c.dagger_rounds = BTreeMap::from([("cross-traffic-camera".to_string(), 2)]);
+        // From 100 demonstrations per mode the learned modes do not drive as their experts:
+        // Cross Traffic's timid branch learns the median of its expert's brake/accelerate creep
+        // and never slows down; at seed 52817 eight of the ten modes were outside their
+        // experts' bounds (Halting Car's aggressive branch never braked for the halting car).
+        // Letting the learned modes drive and the experts label (DAgger) teaches them the
+        // states they reach (docs/camera.md).
+        c.dagger_rounds = CAMERA_SCENARIOS
+            .iter()
+            .map(|s| (s.to_string(), 2))
+            .collect();
         c.eval_episodes = 300;
         c.selection_episodes = None;
         c.completion_runs = 0;
