@@ -182,6 +182,16 @@ pub struct CameraNetworkBench {
     pub train_samples_per_sec: f64,
 }
 
+/// Microseconds per call of `f` over `reps` calls, after one warm-up call.
+fn time_us(reps: usize, f: &mut dyn FnMut()) -> f64 {
+    f();
+    let t = Instant::now();
+    for _ in 0..reps {
+        f();
+    }
+    t.elapsed().as_secs_f64() * 1e6 / reps as f64
+}
+
 /// Measures the camera network of `shape` on `device` (random weights and images; the cost
 /// does not depend on them).
 pub fn camera_network(
@@ -212,19 +222,11 @@ pub fn camera_network(
         )
     };
     let net = CameraNetwork::new(shape, 1, device);
-    let time = |reps: usize, f: &mut dyn FnMut()| {
-        f();
-        let t = Instant::now();
-        for _ in 0..reps {
-            f();
-        }
-        t.elapsed().as_secs_f64() * 1e6 / reps as f64
-    };
-    let features_1_us = time(300, &mut || {
+    let features_1_us = time_us(300, &mut || {
         let f = net.features(images(1, device), state(1, device));
         black_box(f.into_data());
     });
-    let forward_256_us = time(5, &mut || {
+    let forward_256_us = time_us(5, &mut || {
         let out = net.forward_all(images(256, device), state(256, device));
         black_box(out[0].clone().into_data());
     });
@@ -239,7 +241,7 @@ pub fn camera_network(
         let masks: Vec<(Tensor<2>, usize)> = (0..shape.branches)
             .map(|_| (Tensor::<2>::ones([n, 1], &train_device), n))
             .collect();
-        time(reps, &mut || {
+        time_us(reps, &mut || {
             let out = tnet.forward_all(images(n, &train_device), state(n, &train_device));
             let loss = branched_l1_loss(&out, &target, &masks, &ones);
             let grads = GradientsParams::from_grads(loss.backward(), &tnet);
@@ -276,22 +278,14 @@ pub fn hand_written_camera_network(
     let state = |n: usize| vec![0.25f32; n * shape.state_inputs];
     let mut net = FlatCameraNetwork::new(shape, 1);
     let mut ws = CameraWorkspace::default();
-    let time = |reps: usize, f: &mut dyn FnMut()| {
-        f();
-        let t = Instant::now();
-        for _ in 0..reps {
-            f();
-        }
-        t.elapsed().as_secs_f64() * 1e6 / reps as f64
-    };
     let (one, one_state) = (images(1), state(1));
     let one: Vec<&[u8]> = one.iter().map(Vec::as_slice).collect();
-    let features_1_us = time(300, &mut || {
+    let features_1_us = time_us(300, &mut || {
         black_box(net.features_one(&one, &one_state));
     });
     let (many, many_state) = (images(256), state(256));
     let many: Vec<&[u8]> = many.iter().map(Vec::as_slice).collect();
-    let forward_256_us = time(5, &mut || {
+    let forward_256_us = time_us(5, &mut || {
         let f = net.features(&many, &many_state, 256, &mut ws);
         for b in 0..shape.branches {
             black_box(net.branch(b, &f, 256, &mut ws));
@@ -315,7 +309,7 @@ pub fn hand_written_camera_network(
             y: &y,
             starts: &starts,
         };
-        time(reps, &mut || {
+        time_us(reps, &mut || {
             black_box(net.gradient(&batch, &ones, &mut ws, &mut grad));
             adam.step(&mut net.params, &grad, 1e-4);
         })

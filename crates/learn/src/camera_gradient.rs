@@ -119,6 +119,35 @@ impl EncoderSlots {
         let c = &self.convs[0];
         c.input[0] * c.input[1] * c.channels
     }
+
+    /// The patches of convolution `l` for a micro-batch: samples `micro` of the half's maps
+    /// (`maps`, per convolution), whose images start at sample `first` of `images` (each
+    /// image's bytes scaled to [0, 1]; layers above the first read the map below).
+    fn micro_patches(
+        &self,
+        l: usize,
+        images: &[u8],
+        first: usize,
+        micro: std::ops::Range<usize>,
+        maps: &[Vec<f32>],
+        patches: &mut Vec<f32>,
+    ) {
+        let (conv, len) = (&self.convs[l], self.image_len());
+        let pl = conv.patch_len();
+        patches.resize(micro.len() * pl, 0.0);
+        for (j, k) in micro.enumerate() {
+            let out = &mut patches[j * pl..(j + 1) * pl];
+            if l == 0 {
+                let s = first + j;
+                conv.patches(&images[s * len..(s + 1) * len], out, |b: u8| {
+                    f32::from(b) * (1.0 / 255.0)
+                });
+            } else {
+                let il = self.convs[l - 1].out_len();
+                conv.patches(&maps[l - 1][k * il..(k + 1) * il], out, |v: f32| v);
+            }
+        }
+    }
 }
 
 /// A [`CameraNetwork`]'s weights in one vector, with its forward pass and gradient.
@@ -414,7 +443,7 @@ impl FlatCameraNetwork {
     /// maps and features.
     fn encode(&self, cam: usize, images: &[u8], rows: std::ops::Range<usize>, half: &mut Half) {
         let (p, enc) = (&self.params, &self.cameras[cam]);
-        let (n, len) = (rows.len(), enc.image_len());
+        let n = rows.len();
         let maps = &mut half.maps[cam];
         maps.resize(enc.convs.len(), Vec::new());
         for (map, conv) in maps.iter_mut().zip(&enc.convs) {
@@ -423,21 +452,15 @@ impl FlatCameraNetwork {
         for m0 in (0..n).step_by(MICRO) {
             let m = MICRO.min(n - m0);
             for (l, conv) in enc.convs.iter().enumerate() {
-                let (pl, ol) = (conv.patch_len(), conv.out_len());
-                half.patches.resize(m * pl, 0.0);
-                for j in 0..m {
-                    let out = &mut half.patches[j * pl..(j + 1) * pl];
-                    if l == 0 {
-                        let s = rows.start + m0 + j;
-                        conv.patches(&images[s * len..(s + 1) * len], out, |b: u8| {
-                            f32::from(b) * (1.0 / 255.0)
-                        });
-                    } else {
-                        let il = enc.convs[l - 1].out_len();
-                        let src = &maps[l - 1][(m0 + j) * il..(m0 + j + 1) * il];
-                        conv.patches(src, out, |v: f32| v);
-                    }
-                }
+                let ol = conv.out_len();
+                enc.micro_patches(
+                    l,
+                    images,
+                    rows.start + m0,
+                    m0..m0 + m,
+                    maps,
+                    &mut half.patches,
+                );
                 let dst = &mut maps[l][m0 * ol..(m0 + m) * ol];
                 let rows = m * conv.positions();
                 dense::forward_into(&conv.dense, p, &half.patches, rows, dst, Some(RELU));
@@ -458,7 +481,7 @@ impl FlatCameraNetwork {
         half: &mut Half,
     ) {
         let (p, enc) = (&self.params, &self.cameras[cam]);
-        let (n, len) = (rows.len(), enc.image_len());
+        let n = rows.len();
         let Some(last) = enc.convs.last() else {
             return;
         };
@@ -483,20 +506,15 @@ impl FlatCameraNetwork {
                 .extend_from_slice(&half.d_last[m0 * ol..(m0 + m) * ol]);
             for (l, conv) in enc.convs.iter().enumerate().rev() {
                 let pl = conv.patch_len();
-                half.patches.resize(m * pl, 0.0);
-                for j in 0..m {
-                    let out = &mut half.patches[j * pl..(j + 1) * pl];
-                    if l == 0 {
-                        let s = rows.start + m0 + j;
-                        conv.patches(&images[s * len..(s + 1) * len], out, |b: u8| {
-                            f32::from(b) * (1.0 / 255.0)
-                        });
-                    } else {
-                        let il = enc.convs[l - 1].out_len();
-                        let src = &half.maps[cam][l - 1][(m0 + j) * il..(m0 + j + 1) * il];
-                        conv.patches(src, out, |v: f32| v);
-                    }
-                }
+                let maps = &half.maps[cam];
+                enc.micro_patches(
+                    l,
+                    images,
+                    rows.start + m0,
+                    m0..m0 + m,
+                    maps,
+                    &mut half.patches,
+                );
                 let prow = m * conv.positions();
                 if l == 0 {
                     let (patches, grad) = (&half.patches, &mut half.grad);
