@@ -101,6 +101,12 @@ def main() -> None:
     )
     ap.add_argument("--seconds", type=float, default=3.0, help="wall time per measurement")
     ap.add_argument("--num-envs", type=int, default=1024, help="copies in the vector env")
+    ap.add_argument(
+        "--rounds",
+        type=int,
+        default=40,
+        help="turns of the vector env against Rust alone (each side runs --seconds / --rounds)",
+    )
     ap.add_argument("--json", action="store_true", help="print JSON instead of a table")
     args = ap.parse_args()
 
@@ -127,9 +133,12 @@ def main() -> None:
         single(gymnasium.make(nearmiss.env_id(args.scenario)), acts),
     )
     # The vector env against the same copies and actions stepped in Rust alone, measured in
-    # turns (ten rounds of a tenth of --seconds each, medians reported), so that the machine's
-    # drift affects both sides alike; the ratio is the median of the rounds' ratios. Every other
-    # round measures Rust alone first, so that a drift within a round favours neither side.
+    # turns (--rounds rounds of --seconds / --rounds each, medians reported), so that the
+    # machine's drift affects both sides alike; the ratio is the median of the rounds' ratios.
+    # Every other round measures Rust alone first, so that a drift within a round favours
+    # neither side. Many short rounds rather than a few long ones: this machine's speed swings
+    # by up to 40 % within seconds, and a round's two sides, run back to back, then share more
+    # of the same phase (ten rounds of half a second gave round ratios of 0.69–1.12 in one run).
     baseline = nearmiss._nearmiss._rust_vec_steps_per_second
     stacked = np.stack(batches)
     cpus = os.cpu_count()
@@ -151,9 +160,11 @@ def main() -> None:
         ),
     }
     rounds: dict[str, list[float]] = {k: [] for k in sides}
-    budget = max(args.seconds / 10, 0.1)
+    if args.rounds < 1:
+        ap.error("--rounds must be at least 1")
+    budget = max(args.seconds / args.rounds, 0.02)
     pairs = [list(sides)[:2], list(sides)[2:]]
-    for r in range(10):
+    for r in range(args.rounds):
         for pair in pairs:
             for name in pair if r % 2 == 0 else pair[::-1]:
                 run = sides[name]
@@ -173,9 +184,14 @@ def main() -> None:
         / np.array(rounds[names[3]]),
     }
     ratios = {k: float(np.median(v)) for k, v in round_ratios.items()}
+    quartiles = {k: [float(q) for q in np.percentile(v, [25, 75])] for k, v in round_ratios.items()}
     if not args.json:
         for k, v in ratios.items():
-            print(f"  {k:<56} {100 * v:>13.1f}%", flush=True)
+            lo, hi = quartiles[k]
+            print(
+                f"  {k:<56} {100 * v:>13.1f}%   (rounds' quartiles {100 * lo:.1f}–{100 * hi:.1f}%)",
+                flush=True,
+            )
     measure(
         f"low-level vector env, {n} copies, copy=True",
         vector(nearmiss.LowLevelVectorEnv(n, args.scenario, copy=True), batches),
@@ -209,7 +225,9 @@ def main() -> None:
                     "python": platform.python_version(),
                     "openblas_threads": os.environ["OPENBLAS_NUM_THREADS"],
                     "steps_per_second": dict(results),
+                    "rounds": args.rounds,
                     "ratios": ratios,
+                    "ratio_quartiles": quartiles,
                     "ratio_of_each_round": {
                         k: [round(float(x), 4) for x in v] for k, v in round_ratios.items()
                     },

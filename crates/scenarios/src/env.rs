@@ -141,6 +141,8 @@ struct VehicleSlot {
     policy_rng: StepStream,
     /// The observation noise of this vehicle, per step.
     noise_rng: StepStream,
+    /// The entity that last hid it from the ego (tried first at the next step).
+    sight_hint: Option<usize>,
 }
 
 /// One copy of the low-level environment.
@@ -186,6 +188,7 @@ impl Env {
                         controller: AdoController::new(v.policy.clone(), v.speed.get()),
                         policy_rng: key.step_stream(Process::Ado(i)),
                         noise_rng: key.step_stream(Process::Noise(i)),
+                        sight_hint: None,
                     })
                     .collect()
             },
@@ -372,6 +375,7 @@ impl Env {
         for (i, (slot, v)) in self.vehicles.iter_mut().zip(&spec.vehicles).enumerate() {
             slot.policy_rng = key.step_stream(Process::Ado(i));
             slot.noise_rng = key.step_stream(Process::Noise(i));
+            slot.sight_hint = None;
             // θ's coordinates of this vehicle, drawn (or read) whether or not it takes part,
             // so that θ has one layout in both settings.
             let along = interval(
@@ -542,8 +546,10 @@ impl Env {
         let step = u64::from(self.steps);
         for (i, slot) in self.vehicles.iter_mut().enumerate() {
             self.obs.vehicles[i] = slot.id.and_then(|id| {
-                let visible =
-                    !spec.observation.occlusion || self.world.is_visible(self.ego, id, None);
+                let visible = !spec.observation.occlusion
+                    || self
+                        .world
+                        .is_visible_hinted(self.ego, id, None, &mut slot.sight_hint);
                 if !visible {
                     return None;
                 }

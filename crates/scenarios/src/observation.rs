@@ -146,18 +146,23 @@ pub struct Observation {
 impl Observation {
     /// Rewrites `values` from the structured fields.
     pub fn fill_values(&mut self, layout: &[Component]) {
-        self.values.clear();
-        for c in layout {
+        // Written in place (the length is the layout's after the first call): a `push` per
+        // component checked the capacity each time, at every environment step.
+        self.values.resize(layout.len(), 0.0);
+        let (ego, vehicles) = (&self.ego, &self.vehicles);
+        for (dst, c) in self.values.iter_mut().zip(layout) {
             let v = match *c {
                 Component::Time => self.t,
-                Component::Ego(f) => field(&self.ego, f, self.ego_progress),
-                Component::Vehicle(i, Field::Visible) => self.vehicles[i].is_some() as u8 as f64,
-                Component::Vehicle(i, f) if f.relative() => {
-                    self.vehicles[i].map_or(0.0, |o| relative(&o, &self.ego, f))
-                }
-                Component::Vehicle(i, f) => self.vehicles[i].map_or(0.0, |o| field(&o, f, 0.0)),
+                Component::Ego(f) => field(ego, f, self.ego_progress),
+                // Hidden or absent: every term reads 0, `visible` too.
+                Component::Vehicle(i, f) => match &vehicles[i] {
+                    None => 0.0,
+                    Some(_) if f == Field::Visible => 1.0,
+                    Some(o) if f.relative() => relative(o, ego, f),
+                    Some(o) => field(o, f, 0.0),
+                },
             };
-            self.values.push(v as f32);
+            *dst = v as f32;
         }
     }
 }

@@ -3,7 +3,7 @@
 use crate::dynamics::Control;
 use crate::entity::Entity;
 use crate::error::SimError;
-use crate::geometry::{self, Point, Segment};
+use crate::geometry::{self, Point, Segment, SegmentProbe, ShapeProbe};
 
 /// Index of an entity in its [`World`], returned by [`World::add`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -127,11 +127,25 @@ impl World {
     /// `None`, whether any movable entity collides with anything.
     pub fn collision_exists(&self, agent: Option<EntityId>) -> bool {
         match agent {
-            Some(a) => self.collisions_of(a).next().is_some(),
+            Some(a) => self.collides_with_any(a),
             None => (0..self.entities.len())
                 .filter(|&i| self.entities[i].is_movable())
                 .any(|i| self.collisions_of(EntityId(i)).next().is_some()),
         }
+    }
+
+    /// Whether `a` collides with any entity: [`World::collides`] over every other entity, with
+    /// `a`'s shape built once (this runs at every environment step).
+    fn collides_with_any(&self, a: EntityId) -> bool {
+        let ea = &self.entities[a.0];
+        if !ea.collidable {
+            return false;
+        }
+        let probe = ShapeProbe::new(ea.shape());
+        self.entities
+            .iter()
+            .enumerate()
+            .any(|(j, eb)| j != a.0 && eb.collidable && probe.intersects(&eb.shape()))
     }
 
     /// Every colliding pair (i < j), in index order.
@@ -175,11 +189,29 @@ impl World {
         target: EntityId,
         fov: Option<&FieldOfView>,
     ) -> bool {
+        self.is_visible_hinted(observer, target, fov, &mut None)
+    }
+
+    /// [`World::is_visible`], trying the blocker in `hint` first and leaving there the last
+    /// blocker found. Kept from one step to the next, it saves most of the search while a
+    /// building hides a car for many steps. The answer does not depend on the hint (it only
+    /// orders the tests).
+    pub fn is_visible_hinted(
+        &self,
+        observer: EntityId,
+        target: EntityId,
+        fov: Option<&FieldOfView>,
+        hint: &mut Option<usize>,
+    ) -> bool {
         let eye = self.entities[observer.0].center();
         let facing = self.entities[observer.0].pose.axis();
         let cos_half = fov.map(|f| libm::cos(f.half_angle.min(std::f64::consts::PI)));
         // The blocker that hid one sight point usually hides the next: try it first.
-        let mut last_blocker = None;
+        let n = self.entities.len();
+        let last_blocker = hint;
+        if last_blocker.is_some_and(|i| i >= n || i == observer.0 || i == target.0) {
+            *last_blocker = None;
+        }
         self.entities[target.0].sight_targets().iter().any(|&p| {
             if let (Some(f), Some(cos_half)) = (fov, cos_half) {
                 let d = p - eye;
@@ -188,13 +220,13 @@ impl World {
                     return false;
                 }
             }
-            let seg = Segment::new(eye, p);
+            let seg = SegmentProbe::new(Segment::new(eye, p));
             if last_blocker.is_some_and(|i| self.blocks(i, &seg)) {
                 return false;
             }
             match self.first_blocker(&seg, observer, target) {
                 Some(i) => {
-                    last_blocker = Some(i);
+                    *last_blocker = Some(i);
                     false
                 }
                 None => true,
@@ -204,13 +236,18 @@ impl World {
 
     /// Whether entity `i` blocks the view along `seg`.
     #[inline]
-    fn blocks(&self, i: usize, seg: &Segment) -> bool {
+    fn blocks(&self, i: usize, seg: &SegmentProbe) -> bool {
         let e = &self.entities[i];
-        e.blocks_view && geometry::segment_intersects(seg, &e.shape())
+        e.blocks_view && seg.intersects(&e.shape())
     }
 
     /// The first view-blocking entity (other than `skip_a`, `skip_b`) that `seg` meets.
-    fn first_blocker(&self, seg: &Segment, skip_a: EntityId, skip_b: EntityId) -> Option<usize> {
+    fn first_blocker(
+        &self,
+        seg: &SegmentProbe,
+        skip_a: EntityId,
+        skip_b: EntityId,
+    ) -> Option<usize> {
         (0..self.entities.len()).find(|&i| i != skip_a.0 && i != skip_b.0 && self.blocks(i, seg))
     }
 
@@ -223,7 +260,7 @@ impl World {
         skip_a: EntityId,
         skip_b: EntityId,
     ) -> bool {
-        self.first_blocker(&Segment::new(from, to), skip_a, skip_b)
+        self.first_blocker(&SegmentProbe::new(Segment::new(from, to)), skip_a, skip_b)
             .is_none()
     }
 }
@@ -251,6 +288,26 @@ mod tests {
         let ego = w.add(Entity::car(Point::new(20.0, 20.0), PI / 2.0).with_color(Color::EGO));
         let ado = w.add(Entity::car(Point::new(105.0, 90.0), PI));
         (w, ego, ado)
+    }
+
+    #[test]
+    fn a_hint_never_changes_the_answer() {
+        let (mut w, ego, ado) = intersection();
+        let n = w.entities().len();
+        for y in [20.0, 60.0, 79.0, 86.0, 100.0] {
+            w.get_mut(ego).pose.center = Point::new(20.0, y);
+            let truth = w.is_visible(ego, ado, None);
+            // Every entity (the observer and the target too) and out-of-range indices.
+            for h in (0..n + 2).map(Some).chain([None]) {
+                let mut hint = h;
+                assert_eq!(
+                    w.is_visible_hinted(ego, ado, None, &mut hint),
+                    truth,
+                    "y {y}, hint {h:?}"
+                );
+                assert!(hint.is_none_or(|i| i < n && i != ego.0 && i != ado.0));
+            }
+        }
     }
 
     #[test]

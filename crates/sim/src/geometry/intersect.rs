@@ -28,12 +28,48 @@ pub fn intersects(a: &Shape, b: &Shape) -> bool {
     }
 }
 
+/// One shape tested against many ([`intersects`] with the first shape's bounding box
+/// computed once): a vehicle against every other entity, at every step.
+#[derive(Clone, Copy, Debug)]
+pub struct ShapeProbe {
+    shape: Shape,
+    /// The bounding box's half-size, for a box.
+    aabb: Point,
+}
+
+impl ShapeProbe {
+    /// A probe of `shape`.
+    #[inline]
+    pub fn new(shape: Shape) -> Self {
+        let aabb = match &shape {
+            Shape::Box(b) => b.aabb_half_extents(),
+            _ => Point::new(0.0, 0.0),
+        };
+        Self { shape, aabb }
+    }
+
+    /// `intersects(probe's shape, other)`, the same answer.
+    #[inline]
+    pub fn intersects(&self, other: &Shape) -> bool {
+        match (&self.shape, other) {
+            (Shape::Box(p), Shape::Box(q)) => box_box_with(p, self.aabb, q),
+            (a, b) => intersects(a, b),
+        }
+    }
+}
+
 /// Separating-axis test for two oriented boxes (touching counts as intersecting).
 #[inline]
 pub(crate) fn box_box(p: &OrientedBox, q: &OrientedBox) -> bool {
+    box_box_with(p, p.aabb_half_extents(), q)
+}
+
+/// [`box_box`] given `p`'s bounding-box half-size `pe`.
+#[inline]
+fn box_box_with(p: &OrientedBox, pe: Point, q: &OrientedBox) -> bool {
     let d = q.center - p.center;
     // Bounding boxes first: exact for axis-aligned buildings, and free of square roots.
-    let (pe, qe) = (p.aabb_half_extents(), q.aabb_half_extents());
+    let qe = q.aabb_half_extents();
     if d.x.abs() > pe.x + qe.x || d.y.abs() > pe.y + qe.y {
         return false;
     }
@@ -204,6 +240,11 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(4000))]
+
+        #[test]
+        fn probe_agrees(a in arb_shape(), b in arb_shape()) {
+            prop_assert_eq!(ShapeProbe::new(a).intersects(&b), intersects(&a, &b));
+        }
 
         #[test]
         fn symmetric(a in arb_shape(), b in arb_shape()) {

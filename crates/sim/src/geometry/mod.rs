@@ -16,8 +16,8 @@ mod segment;
 use std::ops::{Add, Mul, Neg, Sub};
 
 pub use distance::{distance, point_distance};
-pub use intersect::intersects;
-pub use segment::segment_intersects;
+pub use intersect::{intersects, ShapeProbe};
+pub use segment::{segment_intersects, SegmentProbe};
 
 /// A point or a vector in the plane, in metres.
 #[derive(Clone, Copy, Debug, Default, PartialEq)]
