@@ -112,30 +112,34 @@ pub fn write_results(
     Ok(())
 }
 
-/// The learned-modes-vs-experts table of one scenario (Markdown).
+/// The learned-modes-vs-experts table of one scenario (Markdown). A number that does not exist
+/// (no episode completed, so no completion time) reads "—", with a note under the table.
 pub fn modes_table(checks: &[ModeCheck]) -> String {
-    let pct = |x: f64| {
-        if x.is_finite() {
-            format!("{:.1} %", 100.0 * x)
-        } else {
-            "n/a".into()
-        }
-    };
+    let num = |x: f64, f: &dyn Fn(f64) -> String| if x.is_finite() { f(x) } else { "—".into() };
     let mut t = String::from(
         "| mode | expert collisions | learned collisions | Δ (pp) | expert time (s) | learned time (s) | Δ time | within bounds |\n|---|---|---|---|---|---|---|---|\n",
     );
     for c in checks {
         t.push_str(&format!(
-            "| {} | {} | {} | {:+.1} | {:.2} | {:.2} | {:+.1} % | {} |\n",
+            "| {} | {} | {} | {} | {} | {} | {} | {} |\n",
             c.mode,
             pct(c.expert_collision_rate),
             pct(c.learned_collision_rate),
-            c.collision_delta_pp,
-            c.expert_completion_time,
-            c.learned_completion_time,
-            c.time_delta_pct,
+            num(c.collision_delta_pp, &|x| format!("{x:+.1}")),
+            num(c.expert_completion_time, &|x| format!("{x:.2}")),
+            num(c.learned_completion_time, &|x| format!("{x:.2}")),
+            num(c.time_delta_pct, &|x| format!("{x:+.1} %")),
             if c.within_bounds { "yes" } else { "**no**" }
         ));
+    }
+    if checks
+        .iter()
+        .any(|c| !c.learned_completion_time.is_finite() || !c.expert_completion_time.is_finite())
+    {
+        t.push_str(
+            "\n—: no evaluation episode reached the destination, so there is no completion \
+             time (and the mode is not within bounds).\n",
+        );
     }
     t
 }
@@ -254,4 +258,35 @@ pub fn write_report(
     r.push_str("\n```\n");
     nearmiss_output::write(&out.join("report.md"), r.as_bytes())?;
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_mode_that_never_completes_reads_a_dash_not_nan() {
+        let check = |learned_time: f64| ModeCheck {
+            mode: "aggressive".into(),
+            expert_collision_rate: 0.1,
+            learned_collision_rate: 1.0,
+            expert_completion_time: 8.0,
+            learned_completion_time: learned_time,
+            expert_success_rate: 0.9,
+            learned_success_rate: 0.0,
+            collision_delta_pp: 90.0,
+            time_delta_pct: 100.0 * (learned_time / 8.0 - 1.0),
+            within_bounds: false,
+        };
+        let t = modes_table(&[check(f64::NAN)]);
+        assert!(!t.contains("NaN"), "{t}");
+        assert!(t.contains("| 8.00 | — | — | **no** |"), "{t}");
+        assert!(
+            t.contains("no evaluation episode reached the destination"),
+            "{t}"
+        );
+        let t = modes_table(&[check(8.8)]);
+        assert!(t.contains("| 8.00 | 8.80 | +10.0 % | **no** |"), "{t}");
+        assert!(!t.contains("reached the destination"), "{t}");
+    }
 }
