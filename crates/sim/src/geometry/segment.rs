@@ -47,7 +47,15 @@ impl SegmentProbe {
     #[inline]
     fn intersects_box(&self, b: &OrientedBox) -> bool {
         // Bounding boxes first: most blockers are nowhere near a given line of sight.
-        let e = b.aabb_half_extents();
+        // An axis-aligned box (a building): its bounding box is itself, and its frame is the
+        // world's moved to its centre (`aabb_half_extents` and `to_local` multiply by 1 and 0:
+        // the same numbers, up to the sign of a zero, which no comparison below sees).
+        let aligned = b.axis == Point::new(1.0, 0.0);
+        let e = if aligned {
+            b.half_extents
+        } else {
+            b.aabb_half_extents()
+        };
         let c = b.center;
         if self.hi.x < c.x - e.x
             || self.lo.x > c.x + e.x
@@ -56,10 +64,7 @@ impl SegmentProbe {
         {
             return false;
         }
-        // An axis-aligned box (a building): its frame is the world's moved to its centre, and
-        // `to_local`'s products with 1 and 0 give the same numbers (up to the sign of a zero,
-        // which no comparison below sees).
-        let (p, q) = if b.axis == Point::new(1.0, 0.0) {
+        let (p, q) = if aligned {
             (self.s.a - c, self.s.b - c)
         } else {
             (b.to_local(self.s.a), b.to_local(self.s.b))
