@@ -10,7 +10,7 @@ use nearmiss_scenarios::{Setting, StepInfo};
 use numpy::{PyArray1, PyArray2, PyArray4, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::intern;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyString};
+use pyo3::types::{PyDict, PySlice, PyString};
 
 /// A raw pointer to a numpy array's data that the stepping threads write through, each thread
 /// its own rows.
@@ -32,6 +32,37 @@ impl<T: Copy> Ptr<T> {
 
 pub fn ptr<T: numpy::Element>(a: &Bound<'_, PyArray1<T>>) -> Ptr<T> {
     Ptr(a.data())
+}
+
+/// Bytes of a cache line on the machines we run on (x86-64 and arm64 servers).
+const CACHE_LINE: usize = 64;
+
+/// `len` zeros of `T` starting on a cache line: a view into a slightly larger array.
+///
+/// The stepping threads write their copies' entries side by side; with the chunks of copies
+/// a multiple of 64 long (`AutoReset::step_parts`), no cache line is then written by two
+/// threads at once (numpy's own arrays start 16 bytes into a line, so every chunk boundary
+/// of every array was a line that the two cores' caches passed back and forth at each step).
+fn zeros_on_line<'py, T: numpy::Element>(
+    py: Python<'py>,
+    len: usize,
+) -> PyResult<Bound<'py, PyAny>> {
+    let size = std::mem::size_of::<T>().max(1);
+    let pad = CACHE_LINE / size;
+    let whole = PyArray1::<T>::zeros(py, len + pad, false);
+    let misalignment = whole.data() as usize % CACHE_LINE;
+    let skip = ((CACHE_LINE - misalignment) % CACHE_LINE) / size;
+    whole.call_method1(
+        intern!(py, "__getitem__"),
+        (PySlice::new(py, skip as isize, (skip + len) as isize, 1),),
+    )
+}
+
+/// [`zeros_on_line`] as a 1-D array.
+fn zeros1<'py, T: numpy::Element>(py: Python<'py>, len: usize) -> PyResult<Py<PyArray1<T>>> {
+    Ok(zeros_on_line::<T>(py, len)?
+        .cast_into::<PyArray1<T>>()?
+        .unbind())
 }
 
 /// One set of info columns (`collision`, …, `episode_index`, `low_level_steps`): the arrays of
@@ -105,7 +136,7 @@ impl InfoPtrs {
 impl InfoArrays {
     /// Columns for `n` copies; the masks start as `mask` (all true for the step's infos).
     pub fn new(py: Python<'_>, n: usize, high_level: bool, mask: bool) -> PyResult<Self> {
-        let bools = || PyArray1::<bool>::zeros(py, n, false).unbind();
+        let bools = || zeros1::<bool>(py, n);
         let dict = PyDict::new(py);
         let mut masks = Vec::new();
         let mut put = |key: &Bound<'_, PyString>, v: &Bound<'_, PyAny>| -> PyResult<()> {
@@ -115,14 +146,14 @@ impl InfoArrays {
             masks.push(m.unbind());
             Ok(())
         };
-        let collision = bools();
-        let destination = bools();
-        let off_map = bools();
-        let ado_visible = bools();
-        let t = PyArray1::<f64>::zeros(py, n, false).unbind();
-        let episode = PyArray1::<i64>::zeros(py, n, false).unbind();
+        let collision = bools()?;
+        let destination = bools()?;
+        let off_map = bools()?;
+        let ado_visible = bools()?;
+        let t = zeros1::<f64>(py, n)?;
+        let episode = zeros1::<i64>(py, n)?;
         let setting = PyArray1::from_vec(py, (0..n).map(|_| py.None()).collect()).unbind();
-        let low_level_steps = high_level.then(|| PyArray1::<i64>::zeros(py, n, false).unbind());
+        let low_level_steps = high_level.then(|| zeros1::<i64>(py, n)).transpose()?;
         put(intern!(py, "collision"), collision.bind(py).as_any())?;
         put(intern!(py, "destination"), destination.bind(py).as_any())?;
         put(intern!(py, "off_map"), off_map.bind(py).as_any())?;
@@ -202,16 +233,13 @@ impl Outputs {
     pub fn new(py: Python<'_>, spec: &ObsSpec, n: usize, high_level: bool) -> PyResult<Self> {
         Ok(Self {
             obs: ObsBuffers::new(py, spec, n)?,
-            rewards: PyArray1::<f64>::zeros(py, n, false).unbind(),
-            terms: PyArray1::<bool>::zeros(py, n, false).unbind(),
-            truncs: PyArray1::<bool>::zeros(py, n, false).unbind(),
+            rewards: zeros1::<f64>(py, n)?,
+            terms: zeros1::<bool>(py, n)?,
+            truncs: zeros1::<bool>(py, n)?,
             infos: InfoArrays::new(py, n, high_level, true)?,
             finals: InfoArrays::new(py, n, high_level, false)?,
             final_obs: PyArray1::from_vec(py, (0..n).map(|_| py.None()).collect()).unbind(),
-            done_masks: [
-                PyArray1::<bool>::zeros(py, n, false).unbind(),
-                PyArray1::<bool>::zeros(py, n, false).unbind(),
-            ],
+            done_masks: [zeros1::<bool>(py, n)?, zeros1::<bool>(py, n)?],
             had_final: Vec::with_capacity(n),
         })
     }
@@ -292,7 +320,9 @@ impl RowWriter<'_> {
 impl ObsBuffers {
     /// Zeroed arrays for `n` copies.
     pub fn new(py: Python<'_>, spec: &ObsSpec, n: usize) -> PyResult<Self> {
-        let state = PyArray2::<f32>::zeros(py, [n, spec.state_dim], false);
+        let state = zeros_on_line::<f32>(py, n * spec.state_dim)?
+            .call_method1(intern!(py, "reshape"), (n, spec.state_dim))?
+            .cast_into::<PyArray2<f32>>()?;
         let images: Vec<ImageBatch> = spec
             .cameras
             .iter()

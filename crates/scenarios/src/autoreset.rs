@@ -201,7 +201,14 @@ impl<E: Episodic, K: Default + Send> AutoReset<E, K> {
             return Ok(());
         }
         let threads = pool.threads().clamp(1, n);
+        // Chunks a multiple of 64 copies long once they are that long: with outputs that start
+        // on a cache line (the Python vector envs'), no line is then written by two threads.
         let len = n.div_ceil(threads * CHUNKS_PER_THREAD);
+        let len = if len > 32 {
+            len.next_multiple_of(64)
+        } else {
+            len
+        };
         // One lock per chunk, taken once by the thread that claimed it (never contended).
         let chunks: Vec<Mutex<&mut [Slot<E, K>]>> =
             self.slots.chunks_mut(len).map(Mutex::new).collect();
