@@ -292,6 +292,26 @@ def test_a_zero_copy_step_allocates_no_arrays() -> None:
     assert peak_growth(nearmiss.LowLevelVectorEnv(n, "merge", copy=True)) >= obs_bytes
 
 
+@pytest.mark.parametrize("high_level", [False, True])
+def test_the_buffers_that_threads_fill_start_on_a_cache_line(high_level: bool) -> None:
+    """Each stepping thread writes its own chunk of 64 copies: with every per-copy output
+    starting on a 64-byte line, no line is written by two threads."""
+    n = 1000
+    env = (
+        nearmiss.HighLevelVectorEnv(n, "halting-car")
+        if high_level
+        else nearmiss.LowLevelVectorEnv(n, "halting-car")
+    )
+    env.reset(seed=0)
+    space = env.action_space
+    obs, rewards, terms, truncs, infos = env.step(np.zeros(space.shape, space.dtype))
+    keys = ("collision", "destination", "off_map", "ado_visible", "t", "episode_index")
+    arrays = [obs, rewards, terms, truncs] + [infos[k] for k in keys]
+    for a in arrays:
+        assert a.shape[0] == n and a.flags.c_contiguous and a.flags.writeable
+        assert a.ctypes.data % 64 == 0, a.dtype
+
+
 def test_record_episode_statistics_wrapper_works() -> None:
     envs = gymnasium.wrappers.vector.RecordEpisodeStatistics(
         nearmiss.HighLevelVectorEnv(8, "halting-car")
