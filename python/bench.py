@@ -187,11 +187,8 @@ def main() -> None:
     quartiles = {k: [float(q) for q in np.percentile(v, [25, 75])] for k, v in round_ratios.items()}
     if not args.json:
         for k, v in ratios.items():
-            lo, hi = quartiles[k]
-            print(
-                f"  {k:<56} {100 * v:>13.1f}%   (rounds' quartiles {100 * lo:.1f}–{100 * hi:.1f}%)",
-                flush=True,
-            )
+            lo, hi = (100 * q for q in quartiles[k])
+            print(f"  {k:<56} {100 * v:>13.1f}%   (rounds' quartiles {lo:.1f}–{hi:.1f}%)", flush=True)
     measure(
         f"low-level vector env, {n} copies, copy=True",
         vector(nearmiss.LowLevelVectorEnv(n, args.scenario, copy=True), batches),
