@@ -188,7 +188,8 @@ def main() -> None:
     if not args.json:
         for k, v in ratios.items():
             lo, hi = (100 * q for q in quartiles[k])
-            print(f"  {k:<56} {100 * v:>13.1f}%   (rounds' quartiles {lo:.1f}–{hi:.1f}%)", flush=True)
+            spread = f"(rounds' quartiles {lo:.1f}–{hi:.1f}%)"
+            print(f"  {k:<56} {100 * v:>13.1f}%   {spread}", flush=True)
     measure(
         f"low-level vector env, {n} copies, copy=True",
         vector(nearmiss.LowLevelVectorEnv(n, args.scenario, copy=True), batches),
