@@ -16,7 +16,8 @@ valid until the next ``step`` or ``reset``; keep a copy (``obs.copy()``) of what
 longer, or make the env with ``copy=True`` to receive fresh arrays from every step (as
 Gymnasium's ``SyncVectorEnv`` does by default). ``reset`` always returns fresh arrays. The
 actions are read in place. Only the final observations of the copies whose episode ended are
-new objects.
+new objects. Each of these arrays starts on a 64-byte cache line (it is a view into a slightly
+larger array), so that the threads, which fill chunks of 64 copies, never write the same line.
 
 Scenarios with cameras. Observations are dicts of batches, ``{"state": (N, n) float32,
 "<camera>": (N, height, width, channels) uint8, …}``, filled in place the same way;
