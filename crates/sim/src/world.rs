@@ -130,7 +130,7 @@ impl World {
             Some(a) => self.collides_with_any(a),
             None => (0..self.entities.len())
                 .filter(|&i| self.entities[i].is_movable())
-                .any(|i| self.collisions_of(EntityId(i)).next().is_some()),
+                .any(|i| self.collides_with_any(EntityId(i))),
         }
     }
 
